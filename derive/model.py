@@ -377,6 +377,55 @@ def local_accelerations(force: sp.Matrix) -> sp.Matrix:
 # --- plants ------------------------------------------------------------------------
 
 
+# Modal coordinates of the evaluation form (local to this module, substituted back).
+_V = sp.Symbol("v_mean__", real=True)
+_W = sp.Symbol("yaw_rate__", real=True)
+_SIGMA = sp.Symbol("F_sum__", real=True)
+_DELTA = sp.Symbol("F_diff__", real=True)
+
+
+@cache
+def plant_rhs_in_forces(with_spin: bool = True) -> sp.Matrix:
+    """Eqs. 10, 11 (and 1b): the state derivative with the forces left as symbols.
+
+    The form emitted for evaluation. It equals ``[kinematics_eq10();
+    local_accelerations(FORCE); wheel_spin_eq1b()]`` identically (the tests prove
+    it); only the arrangement differs, chosen so that a plant costs fewer
+    operations per right-hand-side call:
+
+    * the forces stay symbols until the end, so each tyre force is one shared
+      sub-expression (expanding ``M^-1 F`` with the Magic Formula inside gave
+      two structurally different copies of each longitudinal force, one in the
+      chassis and one in the wheel-spin equation, which CSE cannot merge);
+    * the velocities are written in the mean speed ``V = (v1 + v2)/2`` and the
+      yaw rate ``W = (v1 - v2)/(2b)`` (Eqs. 3-5), the traction in ``F1 + F2`` and
+      ``F1 - F2``, and each result collected in those with factored
+      coefficients (``d (v1 - v2)^2 / (4 b^2)`` becomes ``d W^2``, and so on).
+
+    On ``model_full_rhs`` this takes 180 CasADi instructions down to 124.
+
+    Args:
+        with_spin: append Eq. 1b's wheel spin rates (full plant) or not (design plant).
+    """
+    to_modal = {S.v1: _V + S.b * _W, S.v2: _V - S.b * _W,
+                S.F1: (_SIGMA + _DELTA) / 2, S.F2: (_SIGMA - _DELTA) / 2}
+    back = {_V: (S.v1 + S.v2) / 2, _W: (S.v1 - S.v2) / (2 * S.b),
+            _SIGMA: S.F1 + S.F2, _DELTA: S.F1 - S.F2}
+
+    def modal(e: sp.Expr, by: list[sp.Symbol]) -> sp.Expr:
+        return sp.collect(sp.expand(e.subs(to_modal)), by, sp.factor).xreplace(back)
+
+    kin = [modal(e, [_V, S.eta_dot]) for e in kinematics_eq10()]
+    acc = [modal(e, [_SIGMA, _DELTA, S.F3]) for e in local_accelerations(FORCE)]
+    spin = list(wheel_spin_eq1b()) if with_spin else []
+    return sp.Matrix([*kin, *acc, *spin])
+
+
+def _forces_as(forces: sp.Matrix) -> dict[sp.Symbol, sp.Expr]:
+    """``{F1, F2, F3}`` -> the first three entries of a ``*_plant_forces()`` vector."""
+    return {S.F1: forces[0], S.F2: forces[1], S.F3: forces[2]}
+
+
 @cache
 def design_plant_forces() -> sp.Matrix:
     """Eqs. 2, 8: ``[F1, F2, F3, sr1, sr2, sa]`` of the Sec. 3.1 design plant.
@@ -396,9 +445,7 @@ def design_plant_rhs() -> sp.Matrix:
     State ``[x0, y0, phi, eta_dot, v1, v2]``, inputs ``[th1_dot, th2_dot]`` (wheel
     spin rates, the inputs Sec. 3.1 designs), parameters ``P_DESIGN``.
     """
-    f = design_plant_forces()
-    acc = local_accelerations(sp.Matrix([f[2], f[0], f[1]]))
-    return sp.Matrix([*kinematics_eq10(), *acc])
+    return plant_rhs_in_forces(with_spin=False).xreplace(_forces_as(design_plant_forces()))
 
 
 def tyre_lateral(sa: sp.Expr) -> sp.Expr:
@@ -430,10 +477,7 @@ def full_plant_rhs() -> sp.Matrix:
     State ``[x0, y0, phi, eta_dot, v1, v2, th1_dot, th2_dot]``, inputs
     ``[tau1, tau2]``, parameters ``P_FULL``.
     """
-    f = full_plant_forces()
-    acc = local_accelerations(sp.Matrix([f[2], f[0], f[1]]))
-    spin = wheel_spin_eq1b().subs({S.F1: f[0], S.F2: f[1]})
-    return sp.Matrix([*kinematics_eq10(), *acc, *spin])
+    return plant_rhs_in_forces(with_spin=True).xreplace(_forces_as(full_plant_forces()))
 
 
 # --- emission ------------------------------------------------------------------------

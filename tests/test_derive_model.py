@@ -118,3 +118,45 @@ def test_regularisation_limit() -> None:
     vals = {S.r: 0.095, S.th1_dot: 5.0, S.v1: -0.4}
     errs = [abs(float((sr_reg - sr_abs).subs({**vals, S.eps_v: e}))) for e in (1e-1, 1e-2, 1e-3)]
     assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-4
+
+
+def _flat_plant_rhs(forces: sp.Matrix | None = None) -> sp.Matrix:
+    """The plant as first derived and emitted: kinematics, ``M^-1 (F - C v)`` expanded
+    with ``forces`` (``[F1, F2, F3, ...]``; default the symbols) inside, Eq. 1b."""
+    f = sp.Matrix([S.F1, S.F2, S.F3]) if forces is None else forces
+    return sp.Matrix([*model.kinematics_eq10(),
+                      *model.local_accelerations(sp.Matrix([f[2], f[0], f[1]])),
+                      *model.wheel_spin_eq1b().subs({S.F1: f[0], S.F2: f[1]})])
+
+
+def test_evaluation_form_equals_flat_derivation() -> None:
+    """The emitted arrangement (modal coordinates, forces as symbols) is the same function."""
+    diff = model.plant_rhs_in_forces(with_spin=True) - _flat_plant_rhs()
+    assert diff.applyfunc(lambda e: sp.cancel(sp.expand(e))) == sp.zeros(8, 1)
+    assert model.plant_rhs_in_forces(with_spin=False) == model.plant_rhs_in_forces()[:6, :]
+    assert model.full_plant_rhs().free_symbols.isdisjoint({S.F1, S.F2, S.F3})
+    # numeric twin at seeded points, on the Magic Formula plant
+    flat = _flat_plant_rhs(model.full_plant_forces())
+    syms = [*S.X_FULL, S.tau1, S.tau2, *S.P_FULL]
+    lam_new = sp.lambdify(syms, list(model.full_plant_rhs()), "math")
+    lam_old = sp.lambdify(syms, list(flat), "math")
+    for _ in range(20):
+        vals = [*RNG.uniform(-2, 2, 8), *RNG.uniform(-1, 1, 2), *RNG.uniform(0.05, 3, 15)]
+        new, old = np.array(lam_new(*vals)), np.array(lam_old(*vals))
+        assert np.allclose(new, old, rtol=1e-11, atol=1e-11), (vals, new - old)
+
+
+def test_evaluation_form_is_leaner() -> None:
+    """The reason the arrangement exists: fewer CasADi instructions per call (180 -> 124)."""
+    import casadi as ca
+
+    from derive.to_casadi import translate
+
+    syms = [*S.X_FULL, S.tau1, S.tau2, *S.P_FULL]
+    sx = {s_: ca.SX.sym(s_.name) for s_ in syms}
+
+    def count(exprs: sp.Matrix) -> int:
+        out = ca.vertcat(*translate(list(exprs), sx))
+        return ca.Function("f", [ca.vertcat(*sx.values())], [out]).n_instructions()
+
+    assert count(model.full_plant_rhs()) <= 0.75 * count(_flat_plant_rhs(model.full_plant_forces()))
