@@ -14,10 +14,12 @@ the bench keeps no parameter values of its own. Cases:
 * ``baseline`` -- what a user would write instead: ``scipy.integrate.solve_ivp``
   (RK45, rtol 1e-6, atol 1e-9) on a ``sympy.lambdify`` of the same right-hand side;
 * ``batch_1000`` -- 1,000 runs (friction and initial speed varied) on all cores,
-  against the baseline extrapolated from 10 of those runs;
+  against the baseline extrapolated from 10 of those runs, and the same runs on one
+  thread (the parallel speed-up);
 * ``import_slipwmr``, ``compile_first_call``, ``cached_load`` -- reported apart,
   plus a sweep of ``-O0..-O3`` (compile time vs run time) that justifies
-  :data:`slipwmr.engine.DEFAULT_CFLAGS`.
+  :data:`slipwmr.engine.DEFAULT_CFLAGS`, and a census of the VM's per-sample graph
+  (:func:`vm_census`: why the VM costs what it costs).
 
 This is a developer tool: it imports scipy, sympy and ``derive`` (the runtime never
 does) and prints. Bars (issue 4): compiled <= 1.3x C floor and >= 80x baseline;
@@ -577,11 +579,13 @@ def compile_sweep(sc: Scenario, repeats: int) -> list[dict[str, Any]]:
     Pd = np.concatenate([sc.loop.pack_params(sc.p), [sc.dt_control]])
     rows = []
     built: dict[str, ca.Function] = {}
-    for lvl in ("-O0", "-O1", "-O2", "-O3"):
+    nosi = "-fno-semantic-interposition"
+    for flags in [(lvl, nosi) for lvl in ("-O0", "-O1", "-O2", "-O3")] + [("-O1",)]:
+        lvl = " ".join(flags)
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            built[lvl] = E.compile_function(H, cflags=(lvl, "-fPIC", "-shared"), require=True,
-                                            directory=Path(d))[0]
+            built[lvl] = E.compile_function(H, cflags=(*flags, "-fPIC", "-shared"),
+                                            require=True, directory=Path(d))[0]
             rows.append({"flags": lvl, "compile_s": time.perf_counter() - t0})
     times: dict[str, list[float]] = {k: [] for k in built}
     for _ in range(repeats):
@@ -592,6 +596,40 @@ def compile_sweep(sc: Scenario, repeats: int) -> list[dict[str, Any]]:
     for r in rows:
         r["run_median_s"] = statistics.median(times[str(r["flags"])])
     return rows
+
+
+#: CasADi operations that call libm (the rest are arithmetic, comparisons, I/O).
+_LIBM_OPS = frozenset(getattr(ca, f"OP_{n}") for n in (
+    "SIN", "COS", "TAN", "ASIN", "ACOS", "ATAN", "ATAN2", "EXP", "LOG", "POW", "CONSTPOW",
+    "SINH", "COSH", "TANH", "ASINH", "ACOSH", "ATANH", "ERF"))
+
+
+def vm_census(loop: E.ClosedLoop, sc: Scenario, n_samples: int, vm_s: float, c_s: float
+              ) -> dict[str, Any]:
+    """What one control sample costs the VM: instructions, libm calls, ns per instruction.
+
+    The VM runs the CSE'd SX graph of one sample (:meth:`ClosedLoop.kernels` as the VM
+    build makes it); ``vm_ns_per_instruction`` divides the measured VM run by
+    ``n_samples x`` that count, ``c_floor_ns_per_instruction`` does the same for the C
+    floor (same arithmetic, the compiler's own CSE aside). The VM pays a dispatch per
+    instruction; libm calls cost the same in both, so the VM / C ratio is set by the
+    arithmetic per libm call.
+    """
+    k = loop.kernels(sc.substeps, hoist=True, unroll_substeps=True)
+    f = k.sample
+    if not f.is_a("SXFunction"):
+        return {"note": "the VM sample is not one SX graph; no census"}
+    ops = [f.instruction_id(i) for i in range(f.n_instructions())]
+    io = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST}
+    n_libm = sum(o in _LIBM_OPS for o in ops)
+    n_arith = sum(o not in _LIBM_OPS and o not in io for o in ops)
+    per = n_samples * len(ops)
+    return {"instructions_per_sample": len(ops), "libm_calls_per_sample": n_libm,
+            "arithmetic_per_sample": n_arith,
+            "arithmetic_per_libm_call": n_arith / max(n_libm, 1),
+            "rk4_stages_per_sample": 4 * sc.substeps,
+            "vm_ns_per_instruction": 1e9 * vm_s / per,
+            "c_floor_ns_per_instruction": 1e9 * c_s / per}
 
 
 def _median(xs: list[float]) -> float:
@@ -674,13 +712,19 @@ def run_bench(repeats: int = 7, batch_repeats: int = 2, n_batch: int = 1000,
 
             # batch: engine on all cores vs the baseline on 10 of its runs, extrapolated
             bz0, bp = sc.batch_z0[:n_batch], sc.batch_p[:n_batch]
-            bt, b10 = [], []
+            bt, bt1, b10 = [], [], []
             batch_res: list[Any] = []
-            for _ in range(batch_repeats):
-                t, batch_res = _timed(lambda: E.simulate_batch(
+
+            def batch(threads: int | None) -> list[Any]:
+                return E.simulate_batch(
                     loop, bz0[:, :nx], bz0[:, nx:], bp, sc.t_final, sc.dt_control,
-                    sc.substeps, sc.record_every, backend="compiled", progress=False))
+                    sc.substeps, sc.record_every, backend="compiled", progress=False,
+                    n_threads=threads)
+
+            for _ in range(batch_repeats):  # all cores and one thread, interleaved
+                t, batch_res = _timed(lambda: batch(None))
                 bt.append(t)
+                bt1.append(_timed(lambda: batch(1))[0])
                 b10.append(sum(sc.baseline(bz0[j], bp[j], budget_s / 10).estimate_s
                                for j in range(min(10, n_batch))))
     if saved_cache is None:
@@ -728,6 +772,15 @@ def run_bench(repeats: int = 7, batch_repeats: int = 2, n_batch: int = 1000,
         "note": f"ratio_to_c against c_floor x {n_batch} runs on one core; run 0 is the "
                 "scenario; baseline = 10 of the same runs x n/10",
     })
+    b1_med = _median(bt1)
+    out_cases.append({
+        "name": f"batch_{n_batch}_compiled_1_thread", "median_s": b1_med,
+        "ratio_to_c": b1_med / (c * n_batch), "ratio_to_baseline": b1_med / b_base,
+        "max_final_state_diff_vs_c": None, "repeats": len(bt1),
+        "parallel_speedup": b1_med / b_med,
+        "note": f"the same {n_batch} runs on one thread: parallel_speedup = this / the "
+                f"{os.cpu_count()}-thread case",
+    })
     t_imp = import_time()
     for name, val, note in [
         ("import_slipwmr", t_imp, "fresh interpreter, median of 5"),
@@ -747,6 +800,7 @@ def run_bench(repeats: int = 7, batch_repeats: int = 2, n_batch: int = 1000,
     except E.NonSmoothError as e:
         report["scenario"]["engine_vs_reference_max_abs"] = f"not run: {e}"
     report["compile_sweep"] = compile_sweep(sc, repeats)
+    report["vm_census"] = vm_census(loop, sc, n, med["engine_vm"], c)
     speed = {c_["name"]: c_ for c_ in out_cases}
     bname = next(c_["name"] for c_ in out_cases if c_["name"].startswith("batch_"))
     report["bars"] = {
@@ -786,7 +840,19 @@ def _print(rep: dict[str, Any]) -> None:
     print("compile sweep (fresh cache): " + "; ".join(
         f"{r['flags']}: compile {r['compile_s']:.2f} s, run {r['run_median_s'] * 1e3:.2f} ms"
         for r in rep["compile_sweep"]))
+    v = rep.get("vm_census", {})
+    if "instructions_per_sample" in v:
+        print(f"VM census, one sample ({v['rk4_stages_per_sample']} RK4 stages): "
+              f"{v['instructions_per_sample']} instructions, {v['libm_calls_per_sample']} "
+              f"libm calls, {v['arithmetic_per_sample']} arithmetic "
+              f"({v['arithmetic_per_libm_call']:.1f} per libm call); "
+              f"{v['vm_ns_per_instruction']:.2f} ns per instruction in the VM, "
+              f"{v['c_floor_ns_per_instruction']:.2f} in the C floor")
     cases = {c["name"]: c for c in rep["cases"]}
+    b1 = next((c for c in rep["cases"] if c.get("parallel_speedup")), None)
+    if b1 is not None:
+        print(f"batch parallel speed-up on {rep['machine']['cores']} cores: "
+              f"{b1['parallel_speedup']:.2f}x")
     bl = cases["baseline_solve_ivp_rk45_lambdify"]
     if bl.get("extrapolated"):
         print(f"baseline stopped at its {bl['budget_s']:.0f} s budget after "

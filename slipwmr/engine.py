@@ -89,13 +89,20 @@ Backend = Literal["auto", "compiled", "vm"]
 ROLES: tuple[str, ...] = ("x", "xc", "u")
 """Input names with a fixed role; every other input name is a parameter input."""
 
-DEFAULT_CFLAGS: tuple[str, ...] = ("-O1", "-fPIC", "-shared")
+DEFAULT_CFLAGS: tuple[str, ...] = ("-O2", "-fno-semantic-interposition", "-fPIC", "-shared")
 """Compiler flags for the horizon library.
 
 Measured by ``python -m slipwmr.bench`` (compile sweep, full slip plant, gcc 12, AMD
-EPYC): -O0 compiles in 0.2 s but runs 1.9x slower; -O1 compiles in 0.45 s and runs
-within 2 % of -O2/-O3, which take 0.65-0.95 s. No -ffast-math: it would break the
-non-finite checks that detect divergence."""
+EPYC, turning loop): -O0 compiles in 0.2 s but runs 2x slower; -O1 compiles in 0.4 s,
+-O2 in 0.75 s and runs 5 % faster, -O3 takes 1.2 s for 1 % more. -O2 keeps the compiled
+engine clear of its 1.3x-the-C-floor bar; a compile is paid once per configuration
+(cached). ``-fno-semantic-interposition`` lets the compiler inline CasADi's helpers
+(``casadi_sq``, ``casadi_sign``: global symbols, so in ``-fPIC`` code every call
+otherwise goes through the PLT): 3-9 % faster, the same results. No -ffast-math: it
+would break the non-finite checks that detect divergence."""
+
+OPTIONAL_CFLAGS: frozenset[str] = frozenset({"-fno-semantic-interposition"})
+"""Flags dropped (and the build retried) when the compiler rejects them."""
 
 UNROLL_MAX = 1
 """Sub-steps up to this count are unrolled into one SX expression; more use a fold.
@@ -714,6 +721,9 @@ def compile_function(
         proc = subprocess.run(
             [cc, *cflags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True
         )
+        if proc.returncode != 0 and OPTIONAL_CFLAGS.intersection(cflags):
+            plain = tuple(c for c in cflags if c not in OPTIONAL_CFLAGS)
+            return compile_function(f, cflags=plain, require=require, directory=directory)
         if proc.returncode != 0:
             return _fallback(
                 f"C compilation failed ({cc}): {proc.stderr.strip()[:500]}", f, require, t0
@@ -771,16 +781,16 @@ def _to_result(
 ) -> SimResult:
     """Rows ``(nrow, n)`` -> result, truncated before the first bad row."""
     bad = ~np.isfinite(rows).all(axis=0)
-    reason = np.where(bad, "non-finite", "")
-    for i, lo, hi, nm in bidx:
+    first, reason = (int(np.argmax(bad)), "non-finite") if bad.any() else (bad.size, "")
+    for i, lo, hi, nm in bidx:  # the earliest row out of any bound (finite rows only)
         with np.errstate(invalid="ignore"):
-            out = ~((rows[i] >= lo) & (rows[i] <= hi)) & ~bad
-        reason = np.where(out & (reason == ""), f"bound {nm}", reason)
-        bad |= out
+            out = ~((rows[i, :first] >= lo) & (rows[i, :first] <= hi))
+        if out.any():
+            first, reason = int(np.argmax(out)), f"bound {nm}"
     div = None
-    if bad.any():
-        k = int(np.argmax(bad))
-        div = Divergence(float(t[k]), rows[: loop.nz, k].copy(), str(reason[k]))
+    if first < bad.size:
+        k = first
+        div = Divergence(float(t[k]), rows[: loop.nz, k].copy(), reason)
         rows, t = rows[:, :k], t[:k]
     a, b, c = loop.nx, loop.nz, loop.nz + loop.nu
     return SimResult(

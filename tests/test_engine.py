@@ -267,6 +267,25 @@ def test_second_build_is_a_cache_load() -> None:
     assert not other.cache_hit and other.library != first.library
 
 
+@needs_cc
+def test_a_rejected_optional_flag_is_dropped_not_a_fallback(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """A compiler that refuses an optional flag still gives a compiled library."""
+    bogus = "-fslipwmr-no-such-flag"
+    monkeypatch.setattr(E, "OPTIONAL_CFLAGS", frozenset({bogus}))
+    f = linear_loop().horizon_function(linear_loop().kernels(1), 2, 1)
+    fc, info = compile_function(f, cflags=("-O1", bogus, "-fPIC", "-shared"), require=True,
+                                directory=tmp_path)
+    assert info.backend == "compiled" and info.library is not None
+    z0, Pd = np.array([1.0, 0.0, 0.0]), np.r_[R, 0.05]
+    np.testing.assert_allclose(np.array(fc(z0, Pd)), np.array(f(z0, Pd)), rtol=0, atol=1e-14)
+    monkeypatch.setattr(E, "OPTIONAL_CFLAGS", frozenset())
+    with pytest.raises(E.SlipwmrError, match="compilation failed"):
+        compile_function(f, cflags=("-O1", bogus, "-fPIC", "-shared"), require=True,
+                         directory=tmp_path)
+
+
 def test_without_compiler_falls_back_to_vm_and_warns_once(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
