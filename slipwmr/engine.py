@@ -14,7 +14,11 @@ samples without outputs inside an outer ``mapaccum`` that records one row per
 block. That Function is compiled to C (:func:`compile_function`: CasADi
 ``CodeGenerator`` + the system C compiler, loaded with ``casadi.external``) and
 cached on disk by a content hash of the generated C and the compiler command.
-Without a compiler the engine falls back to CasADi's VM and says so once.
+Without a compiler the engine falls back to CasADi's VM and says so once. The VM
+gives the same numbers but is about 5.5x slower than compiled C on the full slip
+plant: it pays a dispatch of ~8 ns for every SX instruction, and a turning sample
+has ~10 arithmetic instructions per libm call (``python -m slipwmr.bench`` prints
+the census).
 
 Roles of Function inputs are given by their names: ``x`` (plant state), ``xc``
 (controller state), ``u`` (held input). Every other input is a *parameter input*
