@@ -612,8 +612,8 @@ def vm_census(loop: E.ClosedLoop, sc: Scenario, n_samples: int, vm_s: float, c_s
     build makes it); ``vm_ns_per_instruction`` divides the measured VM run by
     ``n_samples x`` that count, ``c_floor_ns_per_instruction`` does the same for the C
     floor (same arithmetic, the compiler's own CSE aside). The VM pays a dispatch per
-    instruction; libm calls cost the same in both, so the VM / C ratio is set by the
-    arithmetic per libm call.
+    instruction; a libm call costs about the same in both, so the VM / C ratio is set
+    by the arithmetic per libm call.
     """
     k = loop.kernels(sc.substeps, hoist=True, unroll_substeps=True)
     f = k.sample
@@ -714,6 +714,7 @@ def run_bench(repeats: int = 7, batch_repeats: int = 2, n_batch: int = 1000,
             bz0, bp = sc.batch_z0[:n_batch], sc.batch_p[:n_batch]
             bt, bt1, b10 = [], [], []
             batch_res: list[Any] = []
+            batch1_res: list[Any] = []
 
             def batch(threads: int | None) -> list[Any]:
                 return E.simulate_batch(
@@ -724,7 +725,8 @@ def run_bench(repeats: int = 7, batch_repeats: int = 2, n_batch: int = 1000,
             for _ in range(batch_repeats):  # all cores and one thread, interleaved
                 t, batch_res = _timed(lambda: batch(None))
                 bt.append(t)
-                bt1.append(_timed(lambda: batch(1))[0])
+                t, batch1_res = _timed(lambda: batch(1))
+                bt1.append(t)
                 b10.append(sum(sc.baseline(bz0[j], bp[j], budget_s / 10).estimate_s
                                for j in range(min(10, n_batch))))
     if saved_cache is None:
@@ -776,8 +778,8 @@ def run_bench(repeats: int = 7, batch_repeats: int = 2, n_batch: int = 1000,
     out_cases.append({
         "name": f"batch_{n_batch}_compiled_1_thread", "median_s": b1_med,
         "ratio_to_c": b1_med / (c * n_batch), "ratio_to_baseline": b1_med / b_base,
-        "max_final_state_diff_vs_c": None, "repeats": len(bt1),
-        "parallel_speedup": b1_med / b_med,
+        "max_final_state_diff_vs_c": float(np.abs(batch1_res[0].final_state() - cfin).max()),
+        "repeats": len(bt1), "parallel_speedup": b1_med / b_med,
         "note": f"the same {n_batch} runs on one thread: parallel_speedup = this / the "
                 f"{os.cpu_count()}-thread case",
     })

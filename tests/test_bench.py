@@ -34,6 +34,7 @@ def test_bench_writes_every_case(tmp_path: Path) -> None:
     # the one-thread batch runs the same runs; the census counts the VM's own graph
     one = by["batch_10_compiled_1_thread"]
     assert one["parallel_speedup"] > 0 and one["repeats"] == 1
+    assert one["max_final_state_diff_vs_c"] <= 1e-9
     v = rep["vm_census"]
     assert v["instructions_per_sample"] >= v["libm_calls_per_sample"] + v["arithmetic_per_sample"]
     assert v["libm_calls_per_sample"] > 0 and v["vm_ns_per_instruction"] > 0
