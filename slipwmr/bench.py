@@ -608,15 +608,14 @@ def vm_census(loop: E.ClosedLoop, sc: Scenario, n_samples: int, vm_s: float, c_s
               ) -> dict[str, Any]:
     """What one control sample costs the VM: instructions, libm calls, ns per instruction.
 
-    The VM runs the CSE'd SX graph of one sample (:meth:`ClosedLoop.kernels` as the VM
-    build makes it); ``vm_ns_per_instruction`` divides the measured VM run by
+    The VM runs the CSE'd SX graph of one sample (:meth:`ClosedLoop.vm_sample_kernels`,
+    the one the VM build uses); ``vm_ns_per_instruction`` divides the measured VM run by
     ``n_samples x`` that count, ``c_floor_ns_per_instruction`` does the same for the C
     floor (same arithmetic, the compiler's own CSE aside). The VM pays a dispatch per
     instruction; a libm call costs about the same in both, so the VM / C ratio is set
     by the arithmetic per libm call.
     """
-    k = loop.kernels(sc.substeps, hoist=True, unroll_substeps=True)
-    f = k.sample
+    f = loop.vm_sample_kernels(sc.substeps)[0].sample
     if not f.is_a("SXFunction"):
         return {"note": "the VM sample is not one SX graph; no census"}
     ops = [f.instruction_id(i) for i in range(f.n_instructions())]

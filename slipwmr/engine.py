@@ -568,6 +568,16 @@ class ClosedLoop:
         last = kern.row(zs[:, -1], Q)
         return ca.Function(name, [z0, Pd], [ca.horzcat(rows, last)], ["z0", "Pd"], ["rows"])
 
+    def vm_sample_kernels(self, substeps: int) -> tuple[Kernels, bool]:
+        """The VM's one-sample kernels (hoisted) and whether the sub-steps are unrolled.
+
+        Sub-steps are unrolled into one SX graph when it stays within
+        :data:`VM_UNROLL_INSTRUCTIONS`; :meth:`build` then unrolls whole samples too.
+        """
+        k1 = self.kernels(1, hoist=True)
+        unroll = substeps * k1.sample.n_instructions() <= VM_UNROLL_INSTRUCTIONS
+        return self.kernels(substeps, hoist=True, unroll_substeps=unroll), unroll
+
     def build(
         self, substeps: int, n_rec: int, record_every: int, backend: Backend = "auto"
     ) -> tuple[ca.Function, BuildInfo]:
@@ -587,9 +597,7 @@ class ClosedLoop:
                 self._cache[key] = built
                 return built
         # VM: unroll sub-steps, then whole samples, up to VM_UNROLL_INSTRUCTIONS per block
-        k1 = self.kernels(1, hoist=True)
-        unroll = substeps * k1.sample.n_instructions() <= VM_UNROLL_INSTRUCTIONS
-        k1 = self.kernels(substeps, hoist=True, unroll_substeps=unroll)
+        k1, unroll = self.vm_sample_kernels(substeps)
         per = k1.sample.n_instructions() if k1.sample.is_a("SXFunction") else 0
         blk = 1
         if per:
