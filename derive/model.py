@@ -384,13 +384,23 @@ _SIGMA = sp.Symbol("F_sum__", real=True)
 _DELTA = sp.Symbol("F_diff__", real=True)
 
 
+def plant_rhs_as_derived(with_spin: bool = True) -> sp.Matrix:
+    """Eqs. 10, 11 (and 1b) as derived: ``[kinematics_eq10(); local_accelerations(FORCE);
+    wheel_spin_eq1b()]``, the forces ``F1, F2, F3`` left as symbols.
+
+    Args:
+        with_spin: append Eq. 1b's wheel spin rates (full plant) or not (design plant).
+    """
+    spin = list(wheel_spin_eq1b()) if with_spin else []
+    return sp.Matrix([*kinematics_eq10(), *local_accelerations(FORCE), *spin])
+
+
 @cache
 def plant_rhs_in_forces(with_spin: bool = True) -> sp.Matrix:
     """Eqs. 10, 11 (and 1b): the state derivative with the forces left as symbols.
 
-    The form emitted for evaluation. It equals ``[kinematics_eq10();
-    local_accelerations(FORCE); wheel_spin_eq1b()]`` identically (the tests prove
-    it); only the arrangement differs, chosen so that a plant costs fewer
+    The form emitted for evaluation: :func:`plant_rhs_as_derived` rearranged, equal
+    to it identically (the tests prove it), chosen so that a plant costs fewer
     operations per right-hand-side call:
 
     * the forces stay symbols until the end, so each tyre force is one shared
@@ -415,10 +425,10 @@ def plant_rhs_in_forces(with_spin: bool = True) -> sp.Matrix:
     def modal(e: sp.Expr, by: list[sp.Symbol]) -> sp.Expr:
         return sp.collect(sp.expand(e.subs(to_modal)), by, sp.factor).xreplace(back)
 
-    kin = [modal(e, [_V, S.eta_dot]) for e in kinematics_eq10()]
-    acc = [modal(e, [_SIGMA, _DELTA, S.F3]) for e in local_accelerations(FORCE)]
-    spin = list(wheel_spin_eq1b()) if with_spin else []
-    return sp.Matrix([*kin, *acc, *spin])
+    derived = plant_rhs_as_derived(with_spin)
+    kin = [modal(e, [_V, S.eta_dot]) for e in derived[:3]]
+    acc = [modal(e, [_SIGMA, _DELTA, S.F3]) for e in derived[3:6]]
+    return sp.Matrix([*kin, *acc, *derived[6:]])
 
 
 def _forces_as(forces: sp.Matrix) -> dict[sp.Symbol, sp.Expr]:

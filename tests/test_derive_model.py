@@ -120,10 +120,9 @@ def test_regularisation_limit() -> None:
     assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-4
 
 
-def _flat_plant_rhs(forces: sp.Matrix | None = None) -> sp.Matrix:
-    """The plant as first derived and emitted: kinematics, ``M^-1 (F - C v)`` expanded
-    with ``forces`` (``[F1, F2, F3, ...]``; default the symbols) inside, Eq. 1b."""
-    f = sp.Matrix([S.F1, S.F2, S.F3]) if forces is None else forces
+def _flat_plant_rhs(f: sp.Matrix) -> sp.Matrix:
+    """The plant as emitted before the modal form: kinematics, ``M^-1 (F - C v)``
+    expanded with the tyre forces ``f = [F1, F2, F3, ...]`` already inside, Eq. 1b."""
     return sp.Matrix([*model.kinematics_eq10(),
                       *model.local_accelerations(sp.Matrix([f[2], f[0], f[1]])),
                       *model.wheel_spin_eq1b().subs({S.F1: f[0], S.F2: f[1]})])
@@ -131,7 +130,7 @@ def _flat_plant_rhs(forces: sp.Matrix | None = None) -> sp.Matrix:
 
 def test_evaluation_form_equals_flat_derivation() -> None:
     """The emitted arrangement (modal coordinates, forces as symbols) is the same function."""
-    diff = model.plant_rhs_in_forces(with_spin=True) - _flat_plant_rhs()
+    diff = model.plant_rhs_in_forces(with_spin=True) - model.plant_rhs_as_derived()
     assert diff.applyfunc(lambda e: sp.cancel(sp.expand(e))) == sp.zeros(8, 1)
     assert model.plant_rhs_in_forces(with_spin=False) == model.plant_rhs_in_forces()[:6, :]
     assert model.full_plant_rhs().free_symbols.isdisjoint({S.F1, S.F2, S.F3})
