@@ -25,8 +25,8 @@ from numpy.typing import NDArray
 
 from slipwmr.errors import InvalidParameterError
 
-GROUPS: tuple[str, ...] = ("x", "xc", "u", "sig")
-"""Column groups in record order."""
+GROUPS: tuple[str, ...] = ("x", "xc", "xd", "u", "sig")
+"""Column groups in record order (``xd``: discrete controller state, often empty)."""
 
 _HEADER_RE = re.compile(r"^(?P<name>.*?)\s*\[(?P<unit>[^\]]*)\]$")
 
@@ -63,6 +63,8 @@ class SimResult:
             ``build_s``, ``wall_time_s`` (evaluation of the call, all its runs),
             ``runs_in_call`` and ``params`` (``{input: {label: value}}``).
         divergence: set when the run was truncated at a divergence, else ``None``.
+        xd: discrete controller states, shape ``(n, nxd)`` (default none: ``(n, 0)``;
+            ``names``/``units`` may then omit the ``xd`` key).
     """
 
     t: NDArray[np.float64]
@@ -74,9 +76,15 @@ class SimResult:
     units: Mapping[str, tuple[str, ...]]
     meta: Mapping[str, Any] = field(default_factory=dict)
     divergence: Divergence | None = None
+    xd: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         n = self.t.shape[0]
+        for attr in ("names", "units"):  # results of loops without a discrete state
+            if "xd" not in getattr(self, attr):
+                object.__setattr__(self, attr, {**getattr(self, attr), "xd": ()})
+        if self.xd is None:
+            object.__setattr__(self, "xd", np.zeros((n, 0)))
         seen: set[str] = {"t"}
         for g in GROUPS:
             arr = getattr(self, g)
@@ -158,14 +166,14 @@ class SimResult:
         return SimResult(
             t=self.t[index], x=self.x[index], xc=self.xc[index], u=self.u[index],
             sig=self.sig[index], names=self.names, units=self.units, meta=self.meta,
-            divergence=self.divergence,
+            divergence=self.divergence, xd=self.xd[index],
         )
 
     # ---- files -------------------------------------------------------------------
 
     def table(self) -> NDArray[np.float64]:
         """Return all columns as one ``(n, ncol)`` array in :attr:`columns` order."""
-        return np.column_stack([self.t, self.x, self.xc, self.u, self.sig])
+        return np.column_stack([self.t, *(getattr(self, g) for g in GROUPS)])
 
     def to_csv(self, path: str | Path) -> Path:
         """Write a CSV file whose header row is ``name [unit]`` per column.
