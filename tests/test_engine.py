@@ -477,3 +477,149 @@ def test_turning_loop_from_generated_vm_equals_compiled() -> None:
     assert "sign" in loop.discontinuities()
     with pytest.raises(NonSmoothError):
         simulate_reference(loop, *args[:5])
+
+
+# --- issue 12.1 (engine parts) and the module docstring -----------------------------
+
+
+def test_a_numpy_controller_is_refused_with_the_way_to_run_it() -> None:
+    loop = linear_loop()
+    with pytest.raises(InvalidParameterError, match="controller must be a casadi.Function; "
+                       "for a numpy controller use slipwmr.stepper.Stepper"):
+        ClosedLoop(loop.plant, lambda x: -x)  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameterError, match="plant must be a casadi.Function"):
+        ClosedLoop(np.eye(2), loop.controller)  # type: ignore[arg-type]
+
+
+class _Negate(ca.Callback):
+    """A Python callback (not code-generatable): y = -x."""
+
+    def __init__(self) -> None:
+        ca.Callback.__init__(self)
+        self.construct("negate", {})
+
+    def get_n_in(self) -> int:
+        return 1
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def eval(self, arg: list[ca.DM]) -> list[ca.DM]:
+        return [-arg[0]]
+
+
+def test_a_callback_controller_runs_in_the_vm_and_says_why_once(
+    capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(E, "_warned_callback", False)
+    cb = _Negate()
+    xm = ca.MX.sym("x")
+    ctrl = ca.Function("cb_ctrl", [xm], [cb(xm)], ["x"], ["u"])
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    loop = ClosedLoop(ca.Function("plant", [x, u], [u], ["x", "u"], ["xdot"]), ctrl)
+    assert loop.callbacks == ["negate"]
+    with pytest.warns(RuntimeWarning, match="Callback negate.*cannot be code-generated"):
+        res = simulate(loop, [1.0], None, None, 1.0, 0.1, 1)
+    assert res.meta["backend"] == "vm"
+    np.testing.assert_allclose(res.x[:, 0], 0.9 ** np.arange(11), rtol=1e-13)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # said once
+        simulate(ClosedLoop(loop.plant, ctrl), [1.0], None, None, 1.0, 0.1, 2)
+    with pytest.raises(InvalidParameterError, match="backend='vm'"):
+        simulate(loop, [1.0], None, None, 1.0, 0.1, 3, backend="compiled")
+    out = capfd.readouterr()
+    assert "#error" not in out.out + out.err and "cannot be code generated" not in out.out
+
+
+def test_parameters_by_entry_label() -> None:
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    p = ca.SX.sym("p", 3)
+    plant = ca.Function("plant", [x, u, p], [-p[0] * x + p[1] * u + p[2]], ["x", "u", "p"],
+                        ["xdot"])
+    loop = ClosedLoop(plant, ca.Function("c", [x], [-x], ["x"], ["u"]),
+                      labels={"p": ["m", "c", "f"]})
+    by_label = loop.pack_params({"p": {"f": 3.0, "m": 10.0, "c": 2.0}})
+    np.testing.assert_array_equal(by_label, [10.0, 2.0, 3.0])
+    np.testing.assert_array_equal(by_label, loop.pack_params({"p": [10.0, 2.0, 3.0]}))
+    with pytest.raises(InvalidParameterError, match="unknown entry 'mass'.*m, c, f"):
+        loop.pack_params({"p": {"mass": 1.0, "m": 10.0, "c": 2.0, "f": 3.0}})
+    with pytest.raises(InvalidParameterError, match="missing entr.*'c', 'f'"):
+        loop.pack_params({"p": {"m": 10.0}})
+    with pytest.raises(InvalidParameterError, match="not a number"):
+        loop.pack_params({"p": {"m": "heavy", "c": 2.0, "f": 3.0}})
+    a = simulate(loop, [1.0], None, {"p": {"m": 1.0, "c": 2.0, "f": 0.5}}, 0.5, 0.05, 1,
+                 backend="vm")
+    b = simulate(loop, [1.0], None, {"p": [1.0, 2.0, 0.5]}, 0.5, 0.05, 1, backend="vm")
+    np.testing.assert_array_equal(a.table(), b.table())
+    runs = simulate_batch(loop, [[1.0], [2.0]], None, {"p": {"m": 1.0, "c": 2.0, "f": 0.5}},
+                          0.5, 0.05, 1, backend="vm")
+    np.testing.assert_array_equal(runs[0].table(), a.table())
+
+
+def test_port_docs_from_the_manifest_reach_the_result_meta(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``PortInfo.docs`` (when the manifest has it) becomes ``loop.docs`` and meta["docs"]."""
+    import dataclasses
+
+    import slipwmr
+    from slipwmr import generated as gen
+
+    if "model_full_rhs" not in slipwmr.functions():
+        pytest.skip("generated/model_full_rhs not emitted yet")
+    real = gen.describe
+
+    @dataclasses.dataclass(frozen=True)
+    class DocPort(gen.PortInfo):
+        docs: tuple[str, ...] = ()
+
+    def with_docs(name: str, directory: object = None) -> gen.FunctionInfo:
+        info = real(name, directory)  # type: ignore[arg-type]
+
+        def doc(ps: tuple[gen.PortInfo, ...]) -> tuple[DocPort, ...]:
+            return tuple(DocPort(**dataclasses.asdict(q),
+                                 docs=tuple(f"meaning of {lb}" for lb in q.labels)) for q in ps)
+
+        return dataclasses.replace(info, inputs=doc(info.inputs), outputs=doc(info.outputs))
+
+    monkeypatch.setattr(gen, "describe", with_docs)
+    x, tau = ca.SX.sym("x", 8), ca.SX.sym("tau", 2)
+    hold = ca.Function("hold", [x, tau], [tau], ["x", "tau"], ["u"])
+    loop = ClosedLoop.from_generated("model_full_rhs", hold, signals="model_full_forces")
+    first = loop.labels["x"][0]
+    assert loop.docs["x"][0] == f"meaning of {first}" and len(loop.docs["sig"]) == loop.nsig
+    assert loop.docs["p"][0].startswith("meaning of")
+    p = {lb: 1.0 for lb in loop.param_labels["p"]}
+    res = simulate(loop, [0.0] * 8, None, {"p": p, "tau": [0.0, 0.0]}, 0.01, 1e-3, 1,
+                   backend="vm")
+    assert res.meta["docs"][first] == f"meaning of {first}"
+    assert set(res.meta["docs"]) == set(res.columns) - {"t"}
+    # an overridden group has no manifest meanings any more
+    lp2 = ClosedLoop.from_generated("model_full_rhs", hold, labels={"u": ["a", "b"]})
+    assert "u" not in lp2.docs and "x" in lp2.docs
+
+
+def test_the_module_docstring_example_runs(tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """The example in slipwmr.engine's docstring, executed as written (in tmp_path)."""
+    import textwrap
+
+    import slipwmr
+
+    if "model_full_forces" not in slipwmr.functions():
+        pytest.skip("generated/ has no model_full_forces")
+    lines = E.__doc__.split("::\n", 1)[1].splitlines()[1:]
+    block = []
+    for ln in lines:
+        if ln and not ln.startswith("    "):
+            break
+        block.append(ln)
+    monkeypatch.chdir(tmp_path)
+    scope: dict[str, object] = {}
+    exec(compile(textwrap.dedent("\n".join(block)), "engine-docstring", "exec"), scope)
+    res = scope["res"]
+    assert isinstance(res, SimResult) and len(res) == 201 and res.unit("F3") == "N"
+    header = (tmp_path / "run.csv").read_text().splitlines()[0]
+    assert header.startswith("t [s],") and "F3 [N]" in header
