@@ -93,12 +93,17 @@ def test_rows_stream_by_chunks_and_a_diverged_run_stops_early(
     res = simulate(loop, [1.0], None, None, 100.0, 0.01, 2, backend="vm",
                    on_divergence="truncate")
     assert res.divergence is not None and 0.95 < res.divergence.t < 1.05
-    assert len(calls) <= 2, calls  # 10_000 records: 9 x 1024 + ... without the early stop
+    assert len(calls) <= 2, calls  # 10_000 records: 39 x 256 + 1 x 16 without the early stop
     assert all(s[1] in E.CHUNK_SIZES for s in calls)
     calls.clear()
     loop = decay_loop()
     ok = simulate(loop, [1.0], None, None, 10.0, 0.01, 1, backend="vm")
-    # 1000 records = 3 x 256 + 3 x 64 + 2 x 16 + 2 x 4, then the row at t_final
-    assert [s[1] for s in calls[:-1]] == [256] * 3 + [64] * 3 + [16] * 2 + [4] * 2
+    # 1000 records, greedily by the chunk sizes (3 x 256 + 14 x 16 + 8 x 1), then the
+    # row at t_final: one library, whatever the horizon
+    want, left = [], 1000
+    for k in sorted(E.CHUNK_SIZES, reverse=True):
+        want += [k] * (left // k)
+        left %= k
+    assert [s[1] for s in calls[:-1]] == want and sum(want) == 1000
     assert calls[-1] == (1, loop.nrow) and len(ok) == 1001
     np.testing.assert_allclose(ok.x[:, 0], np.exp(-ok.t), rtol=1e-9)

@@ -41,13 +41,14 @@ expression (within noise) and compiles 3x faster, so only substeps == 1 is unrol
 VM_UNROLL_INSTRUCTIONS = 20_000
 """VM only: unroll samples into one SX block up to this many instructions."""
 
-CHUNK_SIZES: tuple[int, ...] = (1, 4, 16, 64, 256, 1024)
+CHUNK_SIZES: tuple[int, ...] = (1, 16, 256)
 """Records per chunk function; a horizon is covered greedily, largest first.
 
-Powers of 4, so a remainder needs at most 3 calls of each smaller size (at most 15
-calls besides the full 1024-record chunks). Measured on the turning loop
-(``slipwmr turn``, 1001 rows, 10 calls): the same run time as the former
-one-call horizon within noise (see /work/notes or the README's engine section)."""
+Measured on the turning loop (``slipwmr turn``: 1001 rows, full slip plant, 10
+sub-steps): sizes (1, 16, 256) compile in 1.9 s (one library for every t_final), sizes
+(1, 8, 64, 512) in 2.5 s, (1, 4, ..., 1024) in 3.3 s, at the same run time within
+noise (each chunk function adds a caller of the record body for the C compiler; a
+call costs ~5 us, so 25 calls for 1000 records are noise). Size 1 is always built."""
 
 _warned_callback = False
 
@@ -284,10 +285,15 @@ def vm_sample_kernels(loop: ClosedLoop, substeps: int) -> tuple[Kernels, bool]:
     return kernels(loop, substeps, hoist=True, unroll_substeps=unroll), unroll
 
 
+def chunk_sizes() -> list[int]:
+    """:data:`CHUNK_SIZES` with 1, sorted (every horizon can be covered)."""
+    return sorted({1, *(int(k) for k in CHUNK_SIZES)})
+
+
 def _chunk_set(loop: ClosedLoop, kern: Kernels, record_every: int, prefix: str
                ) -> list[ca.Function]:
     rec = record_function(loop, kern, record_every)
-    fs = [chunk_function(loop, kern, rec, K, f"{prefix}_chunk{K}") for K in CHUNK_SIZES]
+    fs = [chunk_function(loop, kern, rec, K, f"{prefix}_chunk{K}") for K in chunk_sizes()]
     return [*fs, last_function(loop, kern, f"{prefix}_last")]
 
 
@@ -325,7 +331,7 @@ def build(loop: ClosedLoop, substeps: int, record_every: int, backend: Backend =
         fs = _chunk_set(loop, kernels(loop, substeps), record_every, "slipwmr")
         got, info = compile_functions(fs, require=backend == "compiled", name="slipwmr_chunks")
         if info.backend == "compiled":
-            b = Built({K: f for K, f in zip(CHUNK_SIZES, got, strict=False)}, got[-1],
+            b = Built({K: f for K, f in zip(chunk_sizes(), got, strict=False)}, got[-1],
                       record_every, info)
             loop._cache[key] = b
             return b, info
@@ -339,6 +345,6 @@ def build(loop: ClosedLoop, substeps: int, record_every: int, backend: Backend =
     kern = kernels(loop, substeps, blk, hoist=True, unroll_substeps=unroll) if blk > 1 else k1
     fs = _chunk_set(loop, kern, record_every, "slipwmr")
     info = BuildInfo("vm", None, False, time.perf_counter() - t0)
-    b = Built(dict(zip(CHUNK_SIZES, fs, strict=False)), fs[-1], record_every, info)
+    b = Built(dict(zip(chunk_sizes(), fs, strict=False)), fs[-1], record_every, info)
     loop._cache[key] = b
     return b, info

@@ -25,7 +25,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from slipwmr.engine.kernels import CHUNK_SIZES, Built
+from slipwmr.engine import kernels
+from slipwmr.engine.kernels import Built
 from slipwmr.engine.loop import Backend, ClosedLoop
 from slipwmr.errors import DivergenceError, InvalidParameterError, SlipwmrError
 from slipwmr.results import Divergence, SimResult
@@ -129,7 +130,7 @@ def check_limits(loop: ClosedLoop, n_runs: int, n_samples: int, substeps: int, n
         )
     rows = n_rec + 1
     rec_bytes = float(rows) * (loop.nrow + 1) * 8 * n_runs
-    work = min(float(CHUNK_BYTES), 3.0 * n_runs * max(CHUNK_SIZES) * loop.nrow * 8)
+    work = min(float(CHUNK_BYTES), 3.0 * n_runs * max(kernels.CHUNK_SIZES) * loop.nrow * 8)
     need = rec_bytes + work + extra_bytes
     limit = memory_limit()
     if need > limit:
@@ -229,14 +230,15 @@ def _raise_divergence(res: SimResult, run: int | None = None) -> None:
     )
 
 
-def _call(f: ca.Function, args: Sequence[NDArray[np.float64]],
+def _call(f: ca.Function | tuple[Any, Any], args: Sequence[NDArray[np.float64]],
           outs: Sequence[NDArray[np.float64]]) -> None:
     """Evaluate ``f`` on C-contiguous arrays without DM conversions.
 
     CasADi's ``FunctionBuffer`` reads and writes column-major memory directly; a
-    C-ordered ``(cols, rows)`` array is exactly that.
+    C-ordered ``(cols, rows)`` array is exactly that. ``f`` may be a reusable
+    ``(buffer, trigger)`` pair of ``f.buffer()`` (saves its allocation per call).
     """
-    buf, trigger = f.buffer()
+    buf, trigger = f.buffer() if isinstance(f, ca.Function) else f
     # casadi's stubs say (i, buffer, size); the binding takes (i, buffer) and checks size
     for i, a in enumerate(args):
         buf.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]
@@ -244,7 +246,8 @@ def _call(f: ca.Function, args: Sequence[NDArray[np.float64]],
         buf.set_res(i, memoryview(o))  # type: ignore[call-arg, arg-type]
     trigger()
     if buf.ret() != 0:
-        raise SlipwmrError(f"evaluation of {f.name()!r} failed (return code {buf.ret()})")
+        name = f.name() if isinstance(f, ca.Function) else "a chunk function"
+        raise SlipwmrError(f"evaluation of {name!r} failed (return code {buf.ret()})")
 
 
 class _Mapper:
@@ -252,16 +255,17 @@ class _Mapper:
 
     def __init__(self, built: Built, threads: int) -> None:
         self.built, self.threads = built, threads
-        self.maps: dict[tuple[int, int], ca.Function] = {}
+        self.maps: dict[tuple[int, int], tuple[ca.Function, Any, Any]] = {}
 
-    def get(self, K: int | None, m: int) -> ca.Function:
-        f = self.built.last if K is None else self.built.chunks[K]
-        if m == 1:
-            return f
+    def get(self, K: int | None, m: int) -> tuple[Any, Any]:
+        """A reusable ``(buffer, trigger)`` of chunk ``K`` (``None``: ``last``) on ``m`` runs."""
         key = (-1 if K is None else K, m)
         if key not in self.maps:
-            self.maps[key] = f.map(m, "thread", min(self.threads, m))
-        return self.maps[key]
+            f = self.built.last if K is None else self.built.chunks[K]
+            if m > 1:
+                f = f.map(m, "thread", min(self.threads, m))
+            self.maps[key] = (f, *f.buffer())
+        return self.maps[key][1:]
 
 
 def _w_slice(W: NDArray[np.float64] | None, runs: NDArray[np.intp], s0: int, s1: int,
@@ -324,7 +328,7 @@ def run_chunks(
         ma = active.size
         left = n_rec - r0
         if left > 0:
-            K = max([k for k in CHUNK_SIZES if k <= min(left, kmax)] or [1])
+            K = max([k for k in built.chunks if k <= min(left, kmax)] or [min(built.chunks)])
             rows = np.empty((ma, K, nrow))
             z_end = np.empty((ma, ns))
             w = _w_slice(W, active, r0 * re, (r0 + K) * re, loop.nw)
