@@ -324,50 +324,62 @@ def run_chunks(
     P = np.ascontiguousarray(Pd, dtype=float)
     r0 = 0
     kmax = max(1, CHUNK_BYTES // max(1, 3 * m * nrow * 8))
+    sizes = sorted((k for k in built.chunks if k <= kmax), reverse=True) or [min(built.chunks)]
     while active.size:
         ma = active.size
         left = n_rec - r0
+        K = next((k for k in sizes if k <= left), 1)
+        # one run: the chunk writes straight into the result array (a contiguous slice)
+        direct = ma == 1
+        rows = buf[active[0], r0 : r0 + K][None] if direct else np.empty((ma, K, nrow))
         if left > 0:
-            K = max([k for k in built.chunks if k <= min(left, kmax)] or [min(built.chunks)])
-            rows = np.empty((ma, K, nrow))
             z_end = np.empty((ma, ns))
             w = _w_slice(W, active, r0 * re, (r0 + K) * re, loop.nw)
             _call(mp.get(K, ma), [S, P, *w], [rows, z_end])
         else:  # the row at t_final
-            K = 1
-            rows = np.empty((ma, 1, nrow))
             w = _w_slice(W, active, r0 * re, r0 * re + 1, loop.nw)
-            _call(mp.get(None, ma), [S, P, *[a[:, 0] for a in w]], [rows[:, 0]])
+            _call(mp.get(None, ma), [S, P, *[a[:, 0] for a in w]],
+                  [rows.reshape(ma, nrow)])
             z_end = S
-        buf[active, r0 : r0 + K] = rows
-        keep = np.ones(ma, dtype=bool)
-        for i in np.nonzero(_any_bad(rows, bidx))[0]:
-            k, reason = _first_bad(rows[i], bidx)
-            j = int(active[i])
-            ends[j] = (r0 + k, Divergence(float(t[r0 + k]), rows[i, k, : loop.nz].copy(),
-                                          reason), None)
-            keep[i] = False
+        if not direct:
+            if ma == m:
+                buf[:, r0 : r0 + K] = rows
+            else:
+                buf[active, r0 : r0 + K] = rows
+        keep: NDArray[np.bool_] | None = None  # None: every run goes on
+        bad = _any_bad(rows, bidx)
+        if bad.any():
+            keep = ~bad
+            for i in np.nonzero(bad)[0]:
+                k, reason = _first_bad(rows[i], bidx)
+                ends[int(active[i])] = (r0 + k, Divergence(
+                    float(t[r0 + k]), rows[i, k, : loop.nz].copy(), reason), None)
         r1 = r0 + K
-        if stop is not None and keep.any():
-            live = active[keep]
+        if stop is not None and (keep is None or keep.any()):
+            live = active if keep is None else active[keep]
             view = buf[:, :r1] if live.size == m else buf[live, :r1]
             done = np.asarray(stop(t[:r1], view), dtype=bool).reshape(-1)
             if done.shape != (live.size,):
                 raise InvalidParameterError(
                     f"stop returned {done.shape[0]} flags for {live.size} active runs"
                 )
-            pos = np.nonzero(keep)[0]
-            for i_live in np.nonzero(done)[0]:
-                ends[int(live[i_live])] = (r1, None,
-                                           float(t[r1 - 1]) if r1 < n_rec + 1 else None)
-                keep[pos[i_live]] = False
+            if done.any():
+                keep = np.ones(ma, dtype=bool) if keep is None else keep
+                pos = np.nonzero(keep)[0]
+                for i_live in np.nonzero(done)[0]:
+                    ends[int(live[i_live])] = (r1, None,
+                                               float(t[r1 - 1]) if r1 < n_rec + 1 else None)
+                    keep[pos[i_live]] = False
         if r1 == n_rec + 1:
-            for j in active[keep]:
+            for j in (active if keep is None else active[keep]):
                 ends[int(j)] = (n_rec + 1, None, None)
             break
-        active = active[keep]
-        S = np.ascontiguousarray(z_end[keep])
-        P = np.ascontiguousarray(P[keep])
+        if keep is None:
+            S = z_end
+        else:
+            active = active[keep]
+            S = np.ascontiguousarray(z_end[keep])
+            P = np.ascontiguousarray(P[keep])
         r0 = r1
     return [e if e is not None else (n_rec + 1, None, None) for e in ends]
 
