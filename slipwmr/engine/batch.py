@@ -80,7 +80,8 @@ def _broadcast_runs(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Carried initial states ``(n, ns)`` and parameter vectors ``(n, np)``."""
     if single:
-        return _initial(loop, x0, xc0, xd0)[None, :], loop.pack_params(p)[None, :]  # type: ignore[arg-type]
+        packed = loop.pack_params(p)  # type: ignore[arg-type]
+        return _initial(loop, x0, xc0, xd0)[None, :], packed[None, :]
     X = _rows_of(x0, loop.nx, "x0")
     XC = _rows_of(xc0, loop.nxc, "xc0")
     XD = _rows_of(xd0, loop.nxd, "xd0")
