@@ -165,3 +165,22 @@ def test_every_t_final_uses_one_library_and_the_same_numbers(tmp_path: Path) -> 
     Hc, _ = compile_function(H, require=True, directory=tmp_path)
     rows = np.asarray(Hc([1.0], [0.01]))
     np.testing.assert_array_equal(rows.T, runs[13.0].table()[:, 1:])
+
+
+def test_reference_mode_has_the_same_roles() -> None:
+    """CVODES sees t (stage time), xd and w exactly as the RK4 engine does."""
+    from slipwmr.engine import simulate_reference
+
+    x, u, t, xd, w = _sx("x", 2), _sx("u"), _sx("t"), _sx("xd"), _sx("w")
+    plant = ca.Function("plant", [x, u, t], [ca.vertcat(u, t**3)], ["x", "u", "t"], ["xdot"])
+    ctrl = ca.Function("ctrl", [x, xd, w, t], [w + t, xd + 1], ["x", "xd", "w", "t"],
+                       ["u", "xd_next"])
+    loop = ClosedLoop(plant, ctrl)
+    dt, n = 0.02, 50
+    W = np.random.default_rng(5).normal(size=(n, 1))
+    ref = simulate_reference(loop, [0.0, 0.0], None, None, n * dt, dt, 5, w=W, xd0=[2.0])
+    eng = simulate(loop, [0.0, 0.0], None, None, n * dt, dt, 1, 5, backend="vm", w=W,
+                   xd0=[2.0])
+    np.testing.assert_allclose(ref.x[:, 1], ref.t**4 / 4, rtol=1e-7, atol=1e-9)  # CVODES
+    np.testing.assert_allclose(ref.table(), eng.table(), rtol=1e-7, atol=1e-9)
+    np.testing.assert_array_equal(ref.xd[:, 0], 2.0 + np.arange(0, n + 1, 5))
