@@ -198,7 +198,7 @@ def test_csv_and_npz_round_trip_with_units(tmp_path: Path) -> None:
     path = res.to_csv(tmp_path / "run.csv")
     header = path.read_text().splitlines()[0]
     assert header == "t [s],q [m],qd [m/s],iq [m*s],f [N],pos [m],power [W]"
-    names, units, data = SimResult.read_csv(path)
+    names, units, data = SimResult.read_csv_table(path)
     assert names == list(res.columns) and units[1] == "m"
     np.testing.assert_array_equal(data, res.table())  # repr() round-trips doubles exactly
     back = SimResult.from_npz(res.to_npz(tmp_path / "run.npz"))
