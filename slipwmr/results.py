@@ -691,6 +691,8 @@ class BatchResult(Sequence[SimResult]):
             data: dict[str, Any] = {"length": self.lengths, "diverged": self.diverged,
                                     "divergence_t": self.divergence_t,
                                     "stopped_early_at_s": self.stopped_at}
+            units.update({"length": "1", "diverged": "", "divergence_t": "s",
+                          "stopped_early_at_s": "s", "t_end": "s"})
             for c in self.names["x"]:
                 data[f"{c}_0"] = self._groups["x"][:, 0, self.names["x"].index(c)]
                 units[f"{c}_0"] = self.unit(c)

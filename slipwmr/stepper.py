@@ -466,13 +466,16 @@ def run_python_loop(
     try:
         for k in range(n + 1):
             tk = k * dt
+            if not np.isfinite(x).all():  # the controller never sees a non-finite state
+                div = Divergence(tk, x.copy(), "non-finite")
+                break
             u = np.asarray(controller(tk, x.copy()), dtype=float).ravel()
             if u.size != stepper.nu:
                 raise InvalidParameterError(
                     f"controller returned {u.size} values at t = {tk}, the plant takes "
                     f"{stepper.nu}")
-            if not (np.isfinite(x).all() and np.isfinite(u).all()):
-                div = Divergence(tk, x.copy(), "non-finite")
+            if not np.isfinite(u).all():
+                div = Divergence(tk, x.copy(), "non-finite input")
                 break
             if k % record_every == 0:
                 rows_t.append(tk)
