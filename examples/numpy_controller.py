@@ -23,7 +23,6 @@ import sys
 import time
 
 import numpy as np
-
 from casadi_controller import REF, T_FINAL, X0, run  # the CasADi version, same folder
 from slipwmr.stepper import Stepper, run_python_loop
 

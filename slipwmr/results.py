@@ -486,12 +486,20 @@ class BatchResult(Sequence[SimResult]):
                 raise InvalidParameterError(
                     f"run {j} is sampled at other times than run 0: a batch shares one grid")
         self.valid = np.arange(n)[None, :] < self.lengths[:, None]
-        self._groups: dict[str, NDArray[np.float64]] = {}
-        for g in GROUPS:
-            arr = np.full((len(runs), n, len(self.names[g])), np.nan)
-            for j, r in enumerate(runs):
-                arr[j, : len(r)] = getattr(r, g)
-            self._groups[g] = arr
+        self._stacked: dict[str, NDArray[np.float64]] | None = None
+
+    @property
+    def _groups(self) -> dict[str, NDArray[np.float64]]:
+        """The padded group arrays, stacked on first use (a batch used as a list pays none)."""
+        if self._stacked is None:
+            n = self.samples
+            self._stacked = {}
+            for g in GROUPS:
+                arr = np.full((len(self._runs), n, len(self.names[g])), np.nan)
+                for j, r in enumerate(self._runs):
+                    arr[j, : len(r)] = getattr(r, g)
+                self._stacked[g] = arr
+        return self._stacked
 
     def _grid(self) -> NDArray[np.float64]:
         longest = max(self._runs, key=len)

@@ -49,9 +49,6 @@ __all__ = ["Stepper", "named_params", "run_python_loop"]
 ROLES: tuple[str, ...] = ("x", "u", "t")
 """Plant inputs with a fixed role; every other input is a parameter input."""
 
-ParamSource = Mapping[str, Any] | RobotParams | LinearTraction | TyreParams | ArrayLike
-"""What a parameter may be given as: a dict by name, a params dataclass or a vector."""
-
 
 # ---------------------------------------------------------------------------------------
 # Parameters by name
@@ -279,9 +276,9 @@ class Stepper:
         """The packed parameter vector of ``params``.
 
         Args:
-            params: ``None`` (the Sec. 4.1 defaults), a dict by label or dataclass field, a params dataclass, a
-                list of those (applied in order), a full vector (one parameter
-                input), or ``{input name: any of these}`` for several inputs.
+            params: ``None`` (the Sec. 4.1 defaults), a dict by label or dataclass
+                field, a params dataclass, a list of those (applied in order), a
+                full vector (one parameter input), or ``{input name: any of these}``.
 
         Raises:
             InvalidParameterError: unknown names, wrong sizes, broken rules.
@@ -291,8 +288,9 @@ class Stepper:
                 raise InvalidParameterError(f"plant {self.name!r} has no parameter inputs")
             return np.zeros(0)
         per: Mapping[str, Any]
+        labels_all = {lb for lab in self.param_labels.values() for lb in lab}
         if isinstance(params, Mapping) and params and set(params) <= set(self.param_inputs) \
-                and len(self.param_inputs) > 1:
+                and not set(params) & labels_all:
             per = params
         elif len(self.param_inputs) == 1:
             per = {self.param_inputs[0]: params}

@@ -79,7 +79,10 @@ def test_stepper_equals_the_engine_on_the_full_slip_plant() -> None:
     assert res.columns == ref.columns and res.units == ref.units
     np.testing.assert_allclose(res.table(), ref.table(), rtol=0, atol=1e-12)
     assert abs(ref.final("phi") - x0[2]) > 1e-3  # the robot turned: the check is not vacuous
-    vm = Stepper("model_full_rhs", 2e-3, substeps=3, params=params, backend="vm")
+    vm = Stepper("model_full_rhs", 2e-3, substeps=3, params=[RobotParams(m=21.0),
+                                                            TyreParams(mu=0.6)], backend="vm")
+    np.testing.assert_array_equal(vm.p, st.p)
+    np.testing.assert_array_equal(st.pack({"p": {"m": 21.0, "mu": 0.6}}), st.p)
     np.testing.assert_allclose(vm.step(x0, taus), st.step(x0, taus), rtol=0, atol=1e-12)
     assert vm.backend == "vm" and res.meta["backend"].startswith("python+")
 
@@ -107,6 +110,7 @@ def test_step_of_a_linear_plant_is_the_rk4_polynomial() -> None:
     np.testing.assert_allclose(st.step(x0, u0, params=[0.0]), x0, atol=0)
     np.testing.assert_allclose(st.step(x0, u0), want, rtol=1e-13, atol=1e-14)
     assert st.params() == {"k": {"k[0]": kk}}
+    np.testing.assert_array_equal(st.pack({"k": [2.0]}), [2.0])  # by input name
     with pytest.raises(InvalidParameterError, match="expected 3"):
         st.step([1.0, 2.0], u0)
     with pytest.raises(InvalidParameterError, match="2 values, expected 1"):
