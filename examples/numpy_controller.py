@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 from casadi_controller import REF, T_FINAL, X0, run  # the CasADi version, same folder
+
 from slipwmr.stepper import Stepper, run_python_loop
 
 stepper = Stepper("model_full_rhs", dt=1e-3, substeps=4, params={"mu": 0.5})

@@ -23,6 +23,7 @@ import json
 
 import numpy as np
 from casadi_controller import P_LABELS, REF, T_FINAL, controller
+
 from slipwmr.engine import ClosedLoop, simulate_batch
 from slipwmr.params import RobotParams
 from slipwmr.stepper import TyreParams, named_params
