@@ -37,8 +37,8 @@ if TYPE_CHECKING:
     import pandas
     import xarray
 
-GROUPS: tuple[str, ...] = ("x", "xc", "u", "sig")
-"""Column groups in record order."""
+GROUPS: tuple[str, ...] = ("x", "xc", "xd", "u", "sig")
+"""Column groups in record order (``xd``: discrete controller state, often empty)."""
 
 TABLES_HINT = "pip install slipwmr[tables]"
 """How to get the optional table dependencies (pandas)."""
@@ -78,6 +78,8 @@ class SimResult:
             ``build_s``, ``wall_time_s`` (evaluation of the call, all its runs),
             ``runs_in_call`` and ``params`` (``{input: {label: value}}``).
         divergence: set when the run was truncated at a divergence, else ``None``.
+        xd: discrete controller states, shape ``(n, nxd)`` (default none: ``(n, 0)``;
+            ``names``/``units`` may then omit the ``xd`` key).
     """
 
     t: NDArray[np.float64]
@@ -89,9 +91,15 @@ class SimResult:
     units: Mapping[str, tuple[str, ...]]
     meta: Mapping[str, Any] = field(default_factory=dict)
     divergence: Divergence | None = None
+    xd: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         n = self.t.shape[0]
+        for attr in ("names", "units"):  # results of loops without a discrete state
+            if "xd" not in getattr(self, attr):
+                object.__setattr__(self, attr, {**getattr(self, attr), "xd": ()})
+        if self.xd is None:
+            object.__setattr__(self, "xd", np.zeros((n, 0)))
         seen: set[str] = {"t"}
         for g in GROUPS:
             arr = getattr(self, g)
@@ -173,14 +181,14 @@ class SimResult:
         return SimResult(
             t=self.t[index], x=self.x[index], xc=self.xc[index], u=self.u[index],
             sig=self.sig[index], names=self.names, units=self.units, meta=self.meta,
-            divergence=self.divergence,
+            divergence=self.divergence, xd=self.xd[index],
         )
 
     # ---- files -------------------------------------------------------------------
 
     def table(self) -> NDArray[np.float64]:
         """Return all columns as one ``(n, ncol)`` array in :attr:`columns` order."""
-        return np.column_stack([self.t, self.x, self.xc, self.u, self.sig])
+        return np.column_stack([self.t, *(getattr(self, g) for g in GROUPS)])
 
     def to_csv(self, path: str | Path) -> Path:
         """Write a CSV file whose header row is ``name [unit]`` per column.
@@ -547,7 +555,7 @@ class BatchResult(Sequence[SimResult]):
 
     @property
     def columns(self) -> tuple[str, ...]:
-        """All column names: ``t`` then x, xc, u, sig (as :attr:`SimResult.columns`)."""
+        """All column names: ``t`` then the groups in :data:`GROUPS` order (as in SimResult)."""
         return self._runs[0].columns
 
     @property
@@ -559,6 +567,11 @@ class BatchResult(Sequence[SimResult]):
     def xc(self) -> NDArray[np.float64]:
         """Controller states ``(runs, samples, nxc)``."""
         return self._groups["xc"]
+
+    @property
+    def xd(self) -> NDArray[np.float64]:
+        """Discrete controller states ``(runs, samples, nxd)``."""
+        return self._groups["xd"]
 
     @property
     def u(self) -> NDArray[np.float64]:
@@ -614,7 +627,8 @@ class BatchResult(Sequence[SimResult]):
     @property
     def stopped_at(self) -> NDArray[np.float64]:
         """``meta["stopped_early_at_s"]`` of each run [s], NaN where it ran to the end."""
-        return np.array([float(r.meta.get("stopped_early_at_s", np.nan)) for r in self._runs])
+        at = [r.meta.get("stopped_early_at_s") for r in self._runs]
+        return np.array([np.nan if a is None else float(a) for a in at])
 
     @property
     def complete(self) -> NDArray[np.bool_]:

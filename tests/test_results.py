@@ -176,3 +176,26 @@ def test_engine_batch_masks_exactly_the_runs_that_left_their_bounds() -> None:
     assert np.nanmax(np.abs(b.column("s"))) <= 10.0 and b.samples == 301
     np.testing.assert_allclose(b.params()["a.a"], rates)
     np.testing.assert_allclose(b.final("s")[1], math.exp(-3.0), rtol=1e-9)
+
+
+def test_engine_batch_with_stop_and_discrete_state_stacks_into_a_table() -> None:
+    """x' = u, u = 1 from x0 = c; a stop rule ends runs at x > 1: they stop at t ~ 1 - c."""
+    x, u, xd = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("xd")
+    plant = ca.Function("plant", [x, u], [u], ["x", "u"], ["xdot"])
+    ctrl = ca.Function("ctrl", [x, xd], [ca.SX(1), xd + 1], ["x", "xd"], ["u", "xd_next"])
+    loop = ClosedLoop(plant, ctrl, labels={"x": ["s"], "xd": ["count"]},
+                      units={"x": ["m"], "xd": ["1"]})
+    c = np.array([0.0, 0.5, -5.0])
+    b = BatchResult(simulate_batch(loop, c[:, None], None, None, 2.0, 0.01, 1, backend="vm",
+                                   stop=lambda t, rows: rows[:, -1, 0] > 1.0, progress=False))
+    stopped = ~np.isnan(b.stopped_at)
+    np.testing.assert_array_equal(stopped, [True, True, False])
+    assert np.all(b.stopped_at[:2] >= 1.0 - c[:2] - 1e-9) and np.all(b.stopped_at[:2] <= 2.0)
+    assert b.complete.tolist() == [False, False, True] and b.samples == 201
+    np.testing.assert_allclose(b.column("count")[2], np.arange(201))  # xd counts samples
+    assert b.xd.shape == (3, 201, 1) and np.isnan(b.xd[0, -1, 0])
+    ds = b.to_xarray()
+    assert ds["count"].attrs["group"] == "xd" and ds["count"].attrs["units"] == "1"
+    np.testing.assert_allclose(ds["stopped_early_at_s"].values, b.stopped_at)
+    df = b.to_dataframe(summary=True)
+    np.testing.assert_allclose(df["count_final"], b.final("count"))
