@@ -32,9 +32,13 @@ B = stepper.params()["p"]["b"]  # half track [m], by name
 
 
 def controller(t: float, x: np.ndarray) -> np.ndarray:
-    """``[tau1, tau2]`` from the speed and heading errors (wheel 1 is the right wheel)."""
+    """``[tau1, tau2]`` from the speed and heading errors (wheel 1 is the right wheel).
+
+    The heading reference ramps to ``phi_ref`` over ``t_ramp``, as in the CasADi version.
+    """
     common = REF["k_v"] * (REF["v_ref"] - (x[4] + x[5]) / 2)
-    diff = REF["k_phi"] * (REF["phi_ref"] - x[2]) - REF["k_w"] * (x[4] - x[5]) / (2 * B)
+    heading_error = REF["phi_ref"] * min(t / REF["t_ramp"], 1.0) - x[2]
+    diff = REF["k_phi"] * heading_error - REF["k_w"] * (x[4] - x[5]) / (2 * B)
     return np.array([common + diff, common - diff])
 
 
