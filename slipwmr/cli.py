@@ -5,9 +5,11 @@ Subcommands: ``functions`` and ``describe`` (the emitted functions), ``paper-che
 ``regulate``, ``turn`` and ``reproduce``, each contributed by its module through
 ``add_parser(subparsers)`` and ``run(args) -> int``.
 
-Exit codes: 0 success; 2 invalid input (bad parameter, singular start state);
+Exit codes (:data:`EXIT_CODES`, also in ``slipwmr --help``): 0 success; 2 invalid
+input (bad parameter or file, singular start, unusable ``--out``, unknown function);
 3 a diverging run (its rows and metrics up to the divergence are still written);
-4 stale or missing ``generated/``; 1 anything else that slipwmr raises on purpose.
+4 stale or missing ``generated/``; 1 anything else; 130 interrupted (Ctrl-C, SIGTERM),
+with the previous output left as it was and nothing partial written.
 """
 
 from __future__ import annotations
@@ -15,8 +17,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from types import FrameType
 
 from slipwmr.errors import (
     DivergenceError,
@@ -24,12 +30,23 @@ from slipwmr.errors import (
     SingularStateError,
     SlipwmrError,
     StaleGeneratedError,
+    UnknownFunctionError,
 )
+from slipwmr.params import fmt
 
 #: modules that contribute a subcommand through add_parser/run
 COMMAND_MODULES = ("slipwmr.regulation", "slipwmr.turning", "slipwmr.reproduce")
 
-EXIT_INVALID, EXIT_DIVERGED, EXIT_STALE, EXIT_OTHER = 2, 3, 4, 1
+EXIT_INVALID, EXIT_DIVERGED, EXIT_STALE, EXIT_OTHER, EXIT_INTERRUPTED = 2, 3, 4, 1, 130
+EXIT_CODES: dict[int, str] = {
+    0: "success",
+    EXIT_INVALID: "invalid input: a bad option, parameter or parameter file, a singular "
+                  "start, an unusable --out, an unknown function (nothing is written)",
+    EXIT_DIVERGED: "the run diverged (its rows and metrics up to the divergence are written)",
+    EXIT_STALE: "generated/ is stale or missing (run `make derive`)",
+    EXIT_OTHER: "any other error",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C or SIGTERM); the previous output is left intact",
+}
 
 
 def _functions(args: argparse.Namespace) -> int:
@@ -71,7 +88,10 @@ def _paper_check(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available subcommand."""
-    parser = argparse.ArgumentParser(prog="slipwmr", description=__doc__.splitlines()[0])
+    epilog = "exit codes:\n" + "\n".join(f"  {c:3d}  {t}" for c, t in EXIT_CODES.items())
+    parser = argparse.ArgumentParser(prog="slipwmr", description=__doc__.splitlines()[0],
+                                     epilog=epilog,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("functions", help="list the emitted CasADi functions")
     p.set_defaults(func=_functions)
@@ -92,22 +112,65 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """Turn SIGTERM into ``KeyboardInterrupt`` (so outputs are cleaned up as on Ctrl-C)."""
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _unknown_function(exc: StaleGeneratedError) -> bool:
+    return isinstance(exc, UnknownFunctionError) or exc.cause == "unknown function"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``slipwmr`` console script."""
+    """Entry point of the ``slipwmr`` console script; returns the exit code (:data:`EXIT_CODES`).
+
+    Every error ends in one line on stderr (set ``SLIPWMR_DEBUG=1`` for the traceback of
+    an unexpected one).
+    """
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args))
+        with _sigterm_interrupts():
+            return int(args.func(args))
+    except KeyboardInterrupt:
+        print("slipwmr: interrupted; nothing partial was written (an earlier result is left "
+              "as it was)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except (InvalidParameterError, SingularStateError) as exc:
         print(f"slipwmr: invalid input: {exc}", file=sys.stderr)
         return EXIT_INVALID
     except DivergenceError as exc:
-        print(f"slipwmr: the run diverged at t = {exc.t:.4g} s: {exc}", file=sys.stderr)
+        print(f"slipwmr: the run diverged at t = {fmt(exc.t)} s: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
     except StaleGeneratedError as exc:
+        if _unknown_function(exc):
+            print(f"slipwmr: invalid input: {exc}", file=sys.stderr)
+            return EXIT_INVALID
         print(f"slipwmr: {exc}", file=sys.stderr)
         return EXIT_STALE
     except SlipwmrError as exc:
         print(f"slipwmr: {exc}", file=sys.stderr)
+        return EXIT_OTHER
+    except MemoryError:
+        print("slipwmr: out of memory (shorten the horizon or record fewer rows)",
+              file=sys.stderr)
+        return EXIT_OTHER
+    except Exception as exc:  # last resort: one line, never a traceback (unless asked)
+        if os.environ.get("SLIPWMR_DEBUG"):
+            raise
+        print(f"slipwmr: unexpected error (a bug; please report it, SLIPWMR_DEBUG=1 shows "
+              f"the traceback): {type(exc).__name__}: {fmt(str(exc))}", file=sys.stderr)
         return EXIT_OTHER
 
 

@@ -39,11 +39,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shutil
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -52,15 +50,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from slipwmr.errors import DivergenceError, InvalidParameterError, SingularStateError
-from slipwmr.params import (
+from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
+from slipwmr.params import (  # the dataclasses live in params; re-exported from here
+    BaselineGains,
     LinearTraction,
     RegulationGains,
+    RegulationSim,
     RobotParams,
-    load_toml,
-    override,
-    require,
+    Setup,
+    Start,
+    fmt,
+    load_config,
     vector,
 )
+
+__all__ = ["BaselineGains", "LinearTraction", "RegulationGains", "RegulationSim",
+           "RobotParams", "Setup", "Start"]
 
 LAWS: tuple[str, ...] = ("corrected", "derived", "paper")
 DEFAULT_LAW = "corrected"
@@ -74,124 +79,13 @@ BOUNDS: dict[str, tuple[float, float]] = {
 }
 
 
-@dataclass(frozen=True)
-class BaselineGains:
-    """Gains of the pure-rolling parking baseline (ours; Aicardi et al. 1995).
-
-    Attributes:
-        kb_gamma: forward gain [1/s], > 0.
-        kb_k: heading gain [1/s], > 0.
-        kb_h: goal-direction weight [-], > 0.
-        kb_stop: stop radius [m], > 0: inside it the wheels are stopped.
-    """
-
-    kb_gamma: float = 0.2
-    kb_k: float = 0.6
-    kb_h: float = 2.0
-    kb_stop: float = 1e-3
-
-    def __post_init__(self) -> None:
-        for name in ("kb_gamma", "kb_k", "kb_h", "kb_stop"):
-            val = getattr(self, name)
-            require(math.isfinite(val) and val > 0, f"baseline.{name}", val, "must be > 0")
-
-
-@dataclass(frozen=True)
-class Start:
-    """Sec. 4.1: the initial pose of ``P_o``, at rest (``v0 = w0 = 0``).
-
-    Attributes:
-        x0, y0: position [m].
-        phi0: heading [rad]; wrapped into (-pi, pi] (the same physical pose).
-    """
-
-    x0: float = -2.0
-    y0: float = -1.0
-    phi0: float = math.pi / 2
-
-    def __post_init__(self) -> None:
-        for name in ("x0", "y0", "phi0"):
-            val = getattr(self, name)
-            require(math.isfinite(val), f"start.{name}", val, "must be finite")
-
-    def state(self) -> NDArray[np.float64]:
-        """``[x0, y0, phi, eta', v1, v2]`` at rest, heading wrapped into (-pi, pi]."""
-        phi = math.atan2(math.sin(self.phi0), math.cos(self.phi0))
-        return np.array([self.x0, self.y0, phi, 0.0, 0.0, 0.0])
-
-
-@dataclass(frozen=True)
-class RegulationSim:
-    """Integration settings.
-
-    Attributes:
-        t_final: horizon [s], a multiple of ``dt * record_every``.
-        dt: RK4 step [s] (the law is evaluated in every stage).
-        record_every: steps per recorded row.
-        substeps: RK4 steps per step (baseline only needs more at tiny ``eps_v``).
-    """
-
-    t_final: float = 200.0
-    dt: float = 1e-3
-    record_every: int = 100
-    substeps: int = 1
-
-    def __post_init__(self) -> None:
-        require(math.isfinite(self.t_final) and self.t_final > 0, "sim.t_final", self.t_final,
-                 "must be > 0")
-        require(math.isfinite(self.dt) and self.dt > 0, "sim.dt", self.dt, "must be > 0")
-        require(self.record_every >= 1, "sim.record_every", self.record_every, "must be >= 1")
-        require(self.substeps >= 1, "sim.substeps", self.substeps, "must be >= 1")
-        n = self.t_final / (self.dt * self.record_every)
-        require(abs(n - round(n)) < 1e-9 * max(1.0, n), "sim.t_final", self.t_final,
-                 f"must be a multiple of dt * record_every = {self.dt * self.record_every}")
-
-
-@dataclass(frozen=True)
-class Setup:
-    """Everything a regulation run needs (validated on construction)."""
-
-    robot: RobotParams = field(default_factory=RobotParams)
-    traction: LinearTraction = field(default_factory=LinearTraction)
-    gains: RegulationGains = field(default_factory=RegulationGains)
-    baseline: BaselineGains = field(default_factory=BaselineGains)
-    sim: RegulationSim = field(default_factory=RegulationSim)
-
-
 def setup_from_toml(path: str | Path | None) -> Setup:
-    """Read ``[robot] [traction] [regulation] [baseline] [sim]`` from a TOML file.
+    """Read a parameter file (every section validated: :func:`slipwmr.params.load_config`).
 
     Raises:
         InvalidParameterError: unknown section or key, or a value breaking a rule.
     """
-    data = load_toml(path) if path is not None else {}
-    known = {"robot", "traction", "regulation", "baseline", "sim", "tyre", "turning",
-             "references"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise InvalidParameterError(f"{path}: unknown section(s) {unknown}; known: "
-                                    f"{sorted(known)}")
-    sim_sec = dict(data.get("sim", {}))
-    if "record_every" in sim_sec or "substeps" in sim_sec:
-        for k in ("record_every", "substeps"):
-            if k in sim_sec:
-                v = sim_sec.pop(k)
-                require(isinstance(v, int) and not isinstance(v, bool), f"sim.{k}", v,
-                         "must be an integer")
-                sim_sec[k] = v
-    sim = RegulationSim()
-    if sim_sec:
-        known_sim = {f for f in asdict(sim)}
-        bad = sorted(set(sim_sec) - known_sim)
-        if bad:
-            raise InvalidParameterError(f"[sim] has unknown key(s) {bad}; known "
-                                        f"{sorted(known_sim)}")
-        sim = replace(sim, **sim_sec)
-    return Setup(robot=override(RobotParams(), data.get("robot"), "robot"),
-                 traction=override(LinearTraction(), data.get("traction"), "traction"),
-                 gains=override(RegulationGains(), data.get("regulation"), "regulation"),
-                 baseline=override(BaselineGains(), data.get("baseline"), "baseline"),
-                 sim=sim)
+    return load_config(path).setup()
 
 
 # --- loops ------------------------------------------------------------------------------
@@ -481,28 +375,25 @@ def write_outputs(runs: Mapping[str, RegulationRun], out_dir: Path, main: str,
                   plots: bool = True, comparison: bool = True) -> None:
     """Write ``trajectory.csv`` and ``metrics.json`` of ``main`` and the figures into ``out_dir``.
 
-    Everything is written into a temporary sibling folder first and moved in at the
-    end, so ``out_dir`` never holds a half-written set.
+    ``out_dir`` is replaced as a whole, atomically (:func:`slipwmr.outputs.atomic_output_dir`):
+    it never holds a half-written set nor a stale figure of an earlier run.
     """
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
-        run = runs[main]
-        run.result.to_csv(tmp / "trajectory.csv")
-        doc = dict(run.metrics)
-        doc["others"] = {k: v.metrics for k, v in runs.items() if k != main}
-        doc["setup"] = {k: asdict(v) for k, v in asdict_setup(run.setup).items()}
-        (tmp / "metrics.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
-        if plots:
-            from slipwmr import plots_regulation as P
+    with atomic_output_dir(out_dir) as tmp:
+        _write_into(runs, tmp, main, plots, comparison)
 
-            P.all_figures(runs, main, tmp, comparison)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        for f in tmp.iterdir():
-            shutil.move(str(f), str(out_dir / f.name))
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+
+def _write_into(runs: Mapping[str, RegulationRun], tmp: Path, main: str, plots: bool,
+                comparison: bool) -> None:
+    run = runs[main]
+    run.result.to_csv(tmp / "trajectory.csv")
+    doc = dict(run.metrics)
+    doc["others"] = {k: v.metrics for k, v in runs.items() if k != main}
+    doc["setup"] = {k: asdict(v) for k, v in asdict_setup(run.setup).items()}
+    (tmp / "metrics.json").write_text(dumps_json(doc))
+    if plots:
+        from slipwmr import plots_regulation as P
+
+        P.all_figures(runs, main, tmp, comparison)
 
 
 def asdict_setup(setup: Setup) -> dict[str, Any]:
@@ -590,6 +481,14 @@ def run(args: argparse.Namespace) -> int:
     if args.t_final is not None:
         setup = replace(setup, sim=replace(setup.sim, t_final=float(args.t_final)))
     start = Start(args.x0, args.y0, args.phi0)
+    xs = start.state()
+    for i, name in enumerate(("x0", "y0")):
+        lo, hi = BOUNDS[name]
+        if not lo < xs[i] < hi:
+            raise InvalidParameterError(
+                f"--{name} {fmt(xs[i])}: the start must lie inside the divergence bounds "
+                f"({fmt(lo)}, {fmt(hi)}) m (a run leaving them counts as diverged)")
+    check_output_target(args.out)
     t0 = time.perf_counter()
     main = simulate_regulation(args.law, start, setup, require_condition=args.require_condition)
     runs = {args.law: main}

@@ -23,6 +23,7 @@ from typing import Any
 
 from slipwmr import report
 from slipwmr.generated import generated_dir
+from slipwmr.outputs import atomic_output_dir, check_output_target
 
 
 class _Progress:
@@ -59,14 +60,25 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
                   ) -> dict[str, Any]:
     """Run every step into ``out``; return a summary with paths and timings.
 
+    ``out`` is replaced as a whole when every step is done
+    (:func:`slipwmr.outputs.atomic_output_dir`); a failed or interrupted run leaves the
+    previous ``out`` as it was.
+
     Args:
         out: the output folder.
         progress: where progress goes (default: stderr).
         full: also run the regulation grid of 192 starts (about 30 s more on 2 cores).
     """
+    with atomic_output_dir(out) as tmp:
+        summary = _run_into(tmp, progress, full)
+    return {k: (v.replace(str(tmp), str(out)) if isinstance(v, str) else
+                [f.replace(str(tmp), str(out)) for f in v] if k == "figures" else v)
+            for k, v in summary.items()}
+
+
+def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, Any]:
     from slipwmr import regulation, turning
 
-    out.mkdir(parents=True, exist_ok=True)
     prog = progress or _Progress(4)
     prog.start("paper check (generated/paper_check.json)")
     items = json.loads((generated_dir() / "paper_check.json").read_text())
@@ -104,6 +116,7 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """CLI body of ``slipwmr reproduce``."""
+    check_output_target(args.out)
     summary = run_reproduce(args.out, full=args.full)
     print(f"report: {summary['report_md']} and {summary['report_html']} "
           f"({len(summary['figures'])} figures, {summary['total_s']:.1f} s)")

@@ -54,8 +54,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from slipwmr.errors import InvalidParameterError
-from slipwmr.params import RobotParams, check_finite, load_toml, override, require
+from slipwmr.errors import DivergenceError, InvalidParameterError
+from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
+from slipwmr.params import (  # the dataclasses live in params; re-exported from here
+    Config,
+    ReferenceGains,
+    RobotParams,
+    TurningGains,
+    TurningSim,
+    TyreParams,
+    fmt,
+    full_plant_params,
+    load_config,
+    require,
+)
 
 __all__ = [
     "ReferenceGains",
@@ -64,6 +76,7 @@ __all__ = [
     "TurningSim",
     "TyreParams",
     "add_parser",
+    "full_plant_params",
     "grid",
     "run",
     "simulate_turn",
@@ -81,159 +94,16 @@ XC_LABELS: tuple[str, ...] = ("s_int", "zeta_hat", "F3_hat")
 XC_UNITS: tuple[str, ...] = ("N", "1/s", "N")
 GRID_MU: tuple[float, ...] = (0.3, 0.5, 0.7)
 GRID_SPEED: tuple[float, ...] = (1.0, 2.0, 3.0)
-
-
-# --- parameters ------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class TyreParams:
-    """Eq. 6 Magic Formula coefficients (see the module docstring for the source).
-
-    Attributes:
-        mu: friction coefficient; ``K1 = mu * normal load``.
-        B_lat, C_lat, E_lat: lateral stiffness (per rad), shape and curvature factors.
-        B_lon, C_lon, E_lon: longitudinal ones.
-        eps_v: the plant's speed regularisation [m/s].
-    """
-
-    mu: float = 0.3
-    B_lat: float = 10.0
-    C_lat: float = 1.3
-    E_lat: float = -1.0
-    B_lon: float = 10.0
-    C_lon: float = 1.65
-    E_lon: float = 0.0
-    eps_v: float = 1e-3
-
-    def __post_init__(self) -> None:
-        check_finite(self)
-        require(self.mu > 0, "tyre.mu", self.mu, "must be > 0 (a friction coefficient)")
-        require(self.mu <= 1.5, "tyre.mu", self.mu, "must be <= 1.5 (rubber on ground)")
-        for lat in ("lat", "lon"):
-            B, C, E = (getattr(self, f"{k}_{lat}") for k in "BCE")
-            require(B > 0, f"tyre.B_{lat}", B, "must be > 0 (traction grows with slip)")
-            require(1 < C < 2, f"tyre.C_{lat}", C,
-                     "must lie in (1, 2): C > 1 gives the curve a peak, C < 2 keeps the force "
-                     "from changing sign at large slip")
-            require(E < 1, f"tyre.E_{lat}", E,
-                     "must be < 1: E >= 1 makes the Magic Formula's inner argument "
-                     "non-increasing in slip")
-        require(self.eps_v > 0, "tyre.eps_v", self.eps_v, "must be > 0")
-
-    def p_full(self, robot: RobotParams) -> dict[str, float]:
-        """The ``p`` input of ``model_full_rhs`` by label (``K1y`` axle, ``K1x`` per wheel)."""
-        w = robot.m * robot.g
-        return {"m": robot.m, "I": robot.I, "I_w": robot.I_w, "b": robot.b, "d": robot.d,
-                "r": robot.r, "K1x": self.mu * w / 2, "K2x": self.C_lon, "K3x": self.B_lon,
-                "K4x": self.E_lon, "K1y": self.mu * w, "K2y": self.C_lat, "K3y": self.B_lat,
-                "K4y": self.E_lat, "eps_v": self.eps_v}
-
-
-@dataclass(frozen=True)
-class TurningGains:
-    """Gains of Eqs. 56-59, 66, 70, 73 and our Sec. 3.2.4 (names of ``derive.turning.G_TURN``).
-
-    Attributes:
-        lam: ESC integral gain [1/s] (Eq. 56).
-        alpha: switching period [N] (Eq. 59).
-        gamma: ESC switching gain [m/s^2] (Eq. 59).
-        F3_ref: upper bound of F3 [N] (Eq. 53).
-        k_v: speed switching gain [m/s^2] (Eq. 66).
-        N_obs: observer gain [N] (Eq. 70), must exceed max |F3|.
-        T_f: observer filter time constant [s] (Eq. 73).
-        F_lim: force the tracking law may ask per wheel [N] (Sec. 3.2.4, ours).
-    """
-
-    lam: float = 0.5
-    alpha: float = 5.0
-    gamma: float = 0.2
-    F3_ref: float = 55.0
-    k_v: float = 0.5
-    N_obs: float = 75.0
-    T_f: float = 5e-3
-    F_lim: float = 22.5
-
-    def __post_init__(self) -> None:
-        check_finite(self)
-        for k, v in asdict(self).items():
-            require(v > 0, f"turning.{k}", v, "must be > 0")
-
-    @classmethod
-    def rule(cls, tyre: TyreParams, robot: RobotParams) -> TurningGains:
-        """The documented rule (module docstring): forces scale with ``mu m g``."""
-        w = tyre.mu * robot.m * robot.g
-        return cls(lam=0.5, alpha=0.1 * w, gamma=0.2, F3_ref=1.1 * w, k_v=0.5, N_obs=1.5 * w,
-                   T_f=5e-3, F_lim=0.9 * w / 2)
-
-    def check_against(self, tyre: TyreParams, robot: RobotParams) -> None:
-        """The rules that involve the ground: observer and reference dominate the peak.
-
-        Raises:
-            InvalidParameterError: ``N_obs <= f3_peak`` (Eq. 71 needs ``N > max|F3|``),
-                ``F3_ref <= f3_peak`` (Eq. 53: an upper bound), ``F_lim >= `` the
-                longitudinal peak (the slip would run away).
-        """
-        f3p = tyre.mu * robot.m * robot.g
-        require(self.N_obs > f3p, "turning.N_obs", self.N_obs,
-                 f"must exceed the largest lateral force it must dominate, the tyre's peak "
-                 f"{f3p:.4g} N (Eq. 71: N > max|F3|)")
-        require(self.F3_ref > f3p, "turning.F3_ref", self.F3_ref,
-                 f"must be an upper bound of F3, i.e. exceed the tyre's peak {f3p:.4g} N "
-                 f"(Eq. 53)")
-        require(self.F_lim < f3p / 2, "turning.F_lim", self.F_lim,
-                 f"must stay below each wheel's longitudinal peak {f3p / 2:.4g} N (Sec. 3.2.4)")
-
-    def vector(self, v_r: float) -> list[float]:
-        """The ``gains`` input in ``G_TURN`` order."""
-        return [self.lam, self.alpha, self.gamma, self.F3_ref, v_r, self.k_v, self.N_obs,
-                self.T_f, self.F_lim]
-
-
-@dataclass(frozen=True)
-class ReferenceGains:
-    """Reference controllers (issue 6, item 5).
-
-    Attributes:
-        k_sa: slip-angle regulator rate [1/s] (the optimum ``sa*`` is the tyre's peak).
-        k_w: pure-rolling wheel-speed servo gain [N m s].
-        radius_factor: the pure-rolling command asks for ``radius_factor * radius limit``.
-    """
-
-    k_sa: float = 20.0
-    k_w: float = 1.0
-    radius_factor: float = 0.8
-
-    def __post_init__(self) -> None:
-        check_finite(self)
-        for k, v in asdict(self).items():
-            require(v > 0, f"references.{k}", v, "must be > 0")
-
-
-@dataclass(frozen=True)
-class TurningSim:
-    """Sampling of a turning run.
-
-    Attributes:
-        t_final: horizon [s].
-        dt: control period [s].
-        substeps: RK4 steps per control period.
-        record_every: samples per recorded row.
-    """
-
-    t_final: float = 10.0
-    dt: float = 1e-3
-    substeps: float = 10
-    record_every: float = 10
-
-    def __post_init__(self) -> None:
-        check_finite(self)
-        require(self.t_final > 0, "sim.t_final", self.t_final, "must be > 0")
-        require(0 < self.dt <= 2e-3, "sim.dt", self.dt,
-                 "must lie in (0, 2 ms]: the force-tracking loop has a ~1 ms time constant")
-        for k in ("substeps", "record_every"):
-            v = getattr(self, k)
-            require(v >= 1 and float(v).is_integer(), f"sim.{k}", v, "must be an integer >= 1")
+#: the fastest forward speed a turn may ask for [m/s] (a wheeled robot; keeps every
+#: derived quantity, e.g. the radius limit ``m v^2 / F3_peak``, finite)
+MAX_SPEED = 20.0
+#: divergence bounds on recorded columns: a Sec. 4.1 robot turning at <= MAX_SPEED never
+#: gets there (as regulation.BOUNDS); leaving them, or a non-finite row, is a divergence
+BOUNDS: dict[str, tuple[float, float]] = {
+    "x0": (-1e4, 1e4), "y0": (-1e4, 1e4), "eta_dot": (-50.0, 50.0), "v1": (-50.0, 50.0),
+    "v2": (-50.0, 50.0), "th1_dot": (-1e4, 1e4), "th2_dot": (-1e4, 1e4),
+    "tau1": (-1e4, 1e4), "tau2": (-1e4, 1e4),
+}
 
 
 # --- tyre -------------------------------------------------------------------------------
@@ -329,54 +199,107 @@ def circle_radius(x: NDArray[np.float64], y: NDArray[np.float64]) -> float:
     return float(np.sqrt(sol[2] + sol[0] ** 2 + sol[1] ** 2))
 
 
-def _loop(controller: str) -> Any:
+def _renamed(f: Any, names: Mapping[str, str]) -> Any:
+    """``f`` with inputs renamed (``{"p": "p_model"}``), same outputs, same graph."""
+    import casadi as ca
+
+    syms = [ca.MX.sym(names.get(f.name_in(i), f.name_in(i)), f.sparsity_in(i))
+            for i in range(f.n_in())]
+    return ca.Function(f"{f.name()}_model", syms, f.call(syms),
+                       [s.name() for s in syms], list(f.name_out()))
+
+
+def _loop(controller: str, mismatch: bool = False) -> Any:
+    """The turning closed loop of ``controller``.
+
+    Args:
+        controller: a key of :data:`CONTROLLERS`.
+        mismatch: the controller (and its observer, the controller dynamics) reads its
+            own parameter vector ``p_model`` while the plant and the recorded signals read
+            ``p``: a controller designed for a robot or ground other than the real one.
+    """
+    from slipwmr import generated as gen
     from slipwmr.engine import ClosedLoop
 
     if controller not in CONTROLLERS:
         raise InvalidParameterError(f"controller = {controller!r}: must be one of "
                                     f"{sorted(CONTROLLERS)}")
     # xc columns are the states (the dynamics' outputs are their rates)
-    return ClosedLoop.from_generated("model_full_rhs", CONTROLLERS[controller],
-                                     "turning_controller_dynamics", "turning_signals",
-                                     labels={"xc": XC_LABELS}, units={"xc": XC_UNITS},
-                                     name=f"turn_{controller}")
+    if not mismatch:
+        return ClosedLoop.from_generated("model_full_rhs", CONTROLLERS[controller],
+                                         "turning_controller_dynamics", "turning_signals",
+                                         labels={"xc": XC_LABELS}, units={"xc": XC_UNITS},
+                                         name=f"turn_{controller}")
+    rename = {"p": "p_model"}
+    labels: dict[str, Sequence[str]] = {"xc": XC_LABELS}
+    units: dict[str, Sequence[str]] = {"xc": XC_UNITS}
+    for name in (CONTROLLERS[controller], "turning_controller_dynamics"):
+        for port in gen.describe(name).inputs:
+            labels[rename.get(port.name, port.name)] = port.labels
+            units[rename.get(port.name, port.name)] = port.units
+    labels.pop("x"), labels.pop("u", None)
+    units.pop("x"), units.pop("u", None)
+    return ClosedLoop.from_generated(
+        "model_full_rhs", _renamed(gen.load(CONTROLLERS[controller]), rename),
+        _renamed(gen.load("turning_controller_dynamics"), rename), "turning_signals",
+        labels=labels, units=units, name=f"turn_{controller}_mismatch")
 
 
-def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, robot: RobotParams | None = None,
-                  tyre: TyreParams | None = None, gains: TurningGains | None = None,
-                  sim: TurningSim | None = None, controller: str = "esc",
-                  references: ReferenceGains | None = None) -> TurnRun:
+def simulate_turn(mu: float | None = None, speed: float = 2.0, *,
+                  robot: RobotParams | None = None, tyre: TyreParams | None = None,
+                  gains: TurningGains | None = None, sim: TurningSim | None = None,
+                  controller: str = "esc", references: ReferenceGains | None = None,
+                  model_robot: RobotParams | None = None,
+                  model_tyre: TyreParams | None = None) -> TurnRun:
     """Sec. 4.2: start at ``[0, 0, 0]`` at ``speed``, hold ``speed``, turn at the limit.
 
+    A run that leaves :data:`BOUNDS`, turns non-finite or ends before the horizon is
+    truncated before the first bad row and flagged (``metrics["diverged"]``, the reason);
+    its fitted quantities (radius, steady slip) are ``None``: never fitted from a few rows.
+
     Args:
-        mu: friction coefficient (overrides ``tyre.mu``).
-        speed: initial and desired forward speed [m/s].
+        mu: friction coefficient; when given it replaces ``tyre.mu`` (default: the tyre's).
+        speed: initial and desired forward speed [m/s], in ``(0, MAX_SPEED]``.
         robot, tyre, gains, sim, references: parameter sets (defaults: Sec. 4.1 robot,
             the module's tyre, :meth:`TurningGains.rule`).
         controller: ``"esc"`` (the paper's, corrected), ``"eq66_printed"`` (Eq. 66 as
             printed), ``"sa_regulator"`` or ``"pure_rolling"`` (references).
+        model_robot, model_tyre: what the controller believes (default: the plant's).
+            When either is given, the controller and observer read ``p_model`` built
+            from them (:func:`_loop` with ``mismatch=True``); the default gains follow
+            the rule of the model, and the references use the model's peaks.
 
     Raises:
         InvalidParameterError: a rule of the parameters is broken.
     """
     from slipwmr.engine import simulate
 
-    require(math.isfinite(speed) and speed > 0, "speed", speed,
-             "must be > 0 (the turning law divides by the forward speed, Eq. 54)")
+    require(math.isfinite(speed) and 0 < speed <= MAX_SPEED, "speed", speed,
+             f"must lie in (0, {fmt(MAX_SPEED)}] m/s (the turning law divides by the forward "
+             "speed, Eq. 54; faster is not a wheeled robot)")
     robot = robot or RobotParams()
-    tyre = replace(tyre or TyreParams(), mu=mu)
-    gains = gains or TurningGains.rule(tyre, robot)
-    gains.check_against(tyre, robot)
+    tyre = tyre or TyreParams()
+    if mu is not None:
+        tyre = replace(tyre, mu=mu)
+    mismatch = model_robot is not None or model_tyre is not None
+    m_robot = model_robot or robot
+    m_tyre = model_tyre or tyre
+    gains = gains or TurningGains.rule(m_tyre, m_robot)
+    gains.check_against(m_tyre, m_robot)
     sim = sim or TurningSim()
     refs = references or ReferenceGains()
     peaks = tyre_peaks(tyre, robot)
-    loop = _loop(controller)
-    params: dict[str, Any] = {"p": tyre.p_full(robot), "gains": gains.vector(speed)}
-    radius_limit = robot.m * speed**2 / peaks.f3_peak_N
+    m_peaks = tyre_peaks(m_tyre, m_robot) if mismatch else peaks
+    loop = _loop(controller, mismatch)
+    params: dict[str, Any] = {"p": full_plant_params(robot, tyre),
+                              "gains": gains.vector(speed)}
+    if mismatch:
+        params["p_model"] = full_plant_params(m_robot, m_tyre)
+    radius_limit = m_robot.m * speed**2 / m_peaks.f3_peak_N
     extra: dict[str, Any] = {}
     if controller == "sa_regulator":
-        params["gains_ref"] = [peaks.sa_peak, refs.k_sa]
-        extra["sa_opt"] = peaks.sa_peak
+        params["gains_ref"] = [m_peaks.sa_peak, refs.k_sa]
+        extra["sa_opt"] = m_peaks.sa_peak
     if controller == "pure_rolling":
         extra["radius_cmd_m"] = refs.radius_factor * radius_limit
         params["gains_pr"] = [speed, extra["radius_cmd_m"], refs.k_w]
@@ -387,50 +310,80 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, robot: RobotParams | N
     xc0 = [0.0, 0.0, 0.0]  # zeta(x0) = 0: straight, equal wheel spins
     t0 = time.perf_counter()
     res = simulate(loop, x0, xc0, p_vec, sim.t_final, sim.dt, int(sim.substeps),
-                   int(sim.record_every), on_divergence="truncate")
+                   int(sim.record_every), BOUNDS, on_divergence="truncate")
     wall = time.perf_counter() - t0
     metrics = turning_metrics(res, tyre, robot, peaks, speed, wall, sim)
     metrics["controller"] = controller
+    metrics["model_mismatch"] = mismatch
     metrics.update(extra)
     return TurnRun(res, metrics, controller, tyre, gains, peaks, extra)
 
 
+#: fewest recorded rows a steady-state fit (radius, slip) uses
+MIN_FIT_ROWS = 10
+
+
+def divergence_of(res: Any, sim: TurningSim) -> tuple[str, float] | None:
+    """``(reason, t)`` if the run diverged or ended before the horizon, else ``None``."""
+    if res.divergence is not None:
+        return str(res.divergence.reason), float(res.divergence.t)
+    t_end = float(res.t[-1]) if len(res.t) else 0.0
+    if t_end < sim.t_final - 0.5 * sim.dt * sim.record_every:
+        return "ended before the horizon", t_end
+    return None
+
+
 def turning_metrics(res: Any, tyre: TyreParams, robot: RobotParams, peaks: TyrePeaks,
                     speed: float, wall: float, sim: TurningSim) -> dict[str, Any]:
-    """Issue 6, item 3: the metrics of one run."""
+    """Issue 6, item 3: the metrics of one run (``None`` where a diverged run has none)."""
     t = res.t
-    half = t >= t[-1] / 2
-    f3 = res.column("F3")
-    sa = res.column("sa")
-    radius = circle_radius(res.column("x_c")[half], res.column("y_c")[half])
-    lo, hi = min(peaks.sa_band), max(peaks.sa_band)
-    sa_steady = float(np.mean(sa[half]))
+    div = divergence_of(res, sim)
     limit = robot.m * speed**2 / peaks.f3_peak_N
-    return {
+    lo, hi = min(peaks.sa_band), max(peaks.sa_band)
+    base: dict[str, Any] = {
         "mu": tyre.mu,
         "speed_m_s": speed,
         "f3_peak_N": peaks.f3_peak_N,
         "sa_peak_rad": peaks.sa_peak,
         "sa_peak_band_rad": [lo, hi],
+        "radius_limit_m": limit,
+        "point_mass_radius_limit_m": speed**2 / (tyre.mu * robot.g),
+        "wall_time_s": wall,
+        "rows": int(len(t)),
+        "steps": int(round(t[-1] / sim.dt)) if len(t) else 0,
+        "rk4_steps": (int(round(t[-1] / sim.dt)) if len(t) else 0) * int(sim.substeps),
+        "diverged": None if div is None else div[0],
+        "diverged_at_s": None if div is None else div[1],
+        "t_final_s": float(t[-1]) if len(t) else 0.0,
+    }
+    half = t >= t[-1] / 2 if len(t) else np.zeros(0, bool)
+    if div is not None or int(half.sum()) < MIN_FIT_ROWS:
+        # no steady state to fit: say so rather than fit a circle through a few rows
+        for k in ("f3_steady_over_peak", "f3_min_over_peak_last_half", "steady_radius_m",
+                  "radius_over_limit", "mean_speed_last_half_m_s",
+                  "radius_limit_at_mean_speed_m", "steady_slip_angle_rad",
+                  "steady_slip_angle_in_peak_band", "speed_rms_error_m_s",
+                  "observer_rms_error_N", "torque_rms_Nm"):
+            base[k] = None
+        return base
+    f3 = res.column("F3")
+    sa = res.column("sa")
+    radius = circle_radius(res.column("x_c")[half], res.column("y_c")[half])
+    sa_steady = float(np.mean(sa[half]))
+    v_mean = float(np.mean(res.column("v")[half]))
+    return {
+        **base,
         "f3_steady_over_peak": float(np.mean(np.abs(f3[half])) / peaks.f3_peak_N),
         "f3_min_over_peak_last_half": float(np.min(np.abs(f3[half])) / peaks.f3_peak_N),
         "steady_radius_m": radius,
-        "radius_limit_m": limit,
-        "point_mass_radius_limit_m": speed**2 / (tyre.mu * robot.g),
         "radius_over_limit": radius / limit,
-        "mean_speed_last_half_m_s": float(np.mean(res.column("v")[half])),
-        "radius_limit_at_mean_speed_m": robot.m * float(np.mean(res.column("v")[half])) ** 2
-        / peaks.f3_peak_N,
+        "mean_speed_last_half_m_s": v_mean,
+        "radius_limit_at_mean_speed_m": robot.m * v_mean**2 / peaks.f3_peak_N,
         "steady_slip_angle_rad": sa_steady,
         "steady_slip_angle_in_peak_band": bool(lo <= sa_steady <= hi),
         "speed_rms_error_m_s": float(np.sqrt(np.mean((res.column("v") - speed) ** 2))),
         "observer_rms_error_N": float(np.sqrt(np.mean(res.column("F3_obs_err") ** 2))),
         "torque_rms_Nm": float(np.sqrt(np.mean(res.u**2))),
-        "wall_time_s": wall,
-        "steps": int(round(t[-1] / sim.dt)),
-        "rk4_steps": int(round(t[-1] / sim.dt)) * int(sim.substeps),
-        "diverged": None if res.divergence is None else res.divergence.reason,
-        "t_final_s": float(t[-1]),
     }
 
 
@@ -443,7 +396,9 @@ BARS: dict[str, str] = {
 
 
 def bars(metrics: Mapping[str, Any]) -> dict[str, bool]:
-    """Issue 6, item 4: which bars a run meets."""
+    """Issue 6, item 4: which bars a run meets (none, for a run without a steady state)."""
+    if metrics.get("diverged") is not None or metrics.get("steady_radius_m") is None:
+        return dict.fromkeys(BARS, False)
     return {
         "radius": abs(metrics["radius_over_limit"] - 1) <= 0.03,
         "f3": metrics["f3_steady_over_peak"] >= 0.97,
@@ -472,7 +427,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--mu", type=float, default=None,
                    help="friction coefficient (default: [tyre] mu of --params, else 0.3)")
     p.add_argument("--speed", type=float, default=2.0, help="initial and desired speed [m/s]")
-    p.add_argument("--t-final", type=float, default=10.0, help="horizon [s] (10)")
+    p.add_argument("--t-final", type=float, default=None,
+                   help="horizon [s] (default: [sim] t_final of --params, else 10)")
     p.add_argument("--params", type=Path, default=None,
                    help="TOML file: [robot], [tyre], [turning] (gains), [references], [sim]")
     p.add_argument("--out", type=Path, default=Path("results/turn"), help="output folder")
@@ -484,36 +440,37 @@ def add_parser(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _from_toml(path: Path | None, mu: float | None) -> tuple[RobotParams, TyreParams,
-                                                      TurningGains | None, ReferenceGains,
-                                                      dict[str, Any]]:
-    data = load_toml(path) if path is not None else {}
-    known = {"robot", "tyre", "turning", "references", "sim", "traction", "regulation"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise InvalidParameterError(f"{path}: unknown section(s) {unknown}; known: "
-                                    f"{sorted(known)}")
-    robot = override(RobotParams(), data.get("robot"), "robot")
-    tyre = override(TyreParams(), data.get("tyre"), "tyre")
+def _from_config(cfg: Config, mu: float | None) -> tuple[TyreParams, TurningGains | None]:
+    """The tyre (``--mu`` replacing the file's) and the gains of ``[turning]``, validated."""
+    tyre = cfg.tyre
     if mu is not None:
         require(math.isfinite(mu) and mu > 0, "mu", mu, "must be > 0 (a friction coefficient)")
         tyre = replace(tyre, mu=mu)
-    gains = (override(TurningGains.rule(tyre, robot), data["turning"], "turning")
-             if "turning" in data else None)
-    refs = override(ReferenceGains(), data.get("references"), "references")
-    return robot, tyre, gains, refs, dict(data.get("sim", {}))
+    return tyre, cfg.turning_gains(tyre)
 
 
 def write_outputs(out: Path, mu: float, speed: float, *, robot: RobotParams,
                   tyre: TyreParams, gains: TurningGains | None, refs: ReferenceGains,
                   sim: TurningSim, references: bool = True, plots: bool = True,
                   with_grid: bool = False) -> dict[str, Any]:
-    """Run the ESC turn (and references, grid) and write figures, CSV and ``metrics.json``.
+    """Run the ESC turn (and references, grid); write figures, CSV and ``metrics.json``.
+
+    ``out`` is replaced as a whole when everything is written
+    (:func:`slipwmr.outputs.atomic_output_dir`). A diverging ESC run still writes its
+    rows and metrics (whole); the caller decides the exit (``run`` raises).
 
     Returns:
         The metrics written to ``out/metrics.json`` (plus ``"grid"`` rows if run).
     """
-    out.mkdir(parents=True, exist_ok=True)
+    with atomic_output_dir(out) as tmp:
+        return _write_into(tmp, mu, speed, robot=robot, tyre=tyre, gains=gains, refs=refs,
+                           sim=sim, references=references, plots=plots, with_grid=with_grid)
+
+
+def _write_into(out: Path, mu: float, speed: float, *, robot: RobotParams,
+                tyre: TyreParams, gains: TurningGains | None, refs: ReferenceGains,
+                sim: TurningSim, references: bool, plots: bool, with_grid: bool
+                ) -> dict[str, Any]:
     main = simulate_turn(mu, speed, robot=robot, tyre=tyre, gains=gains, sim=sim,
                          references=refs)
     main.result.to_csv(out / "trajectory.csv")
@@ -522,17 +479,18 @@ def write_outputs(out: Path, mu: float, speed: float, *, robot: RobotParams,
     metrics["gains"] = asdict(main.gains)
     metrics["tyre"] = asdict(main.tyre)
     runs = {"esc": main}
-    if references:
+    diverged = main.metrics["diverged"] is not None
+    if references and not diverged:
         for name in ("sa_regulator", "pure_rolling"):
             runs[name] = simulate_turn(mu, speed, robot=robot, tyre=tyre, gains=gains,
                                        sim=sim, controller=name, references=refs)
         metrics["references"] = {k: r.metrics for k, r in runs.items() if k != "esc"}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-    if with_grid:
+    (out / "metrics.json").write_text(dumps_json(metrics))
+    if with_grid and not diverged:
         rows = grid(robot=robot, tyre=tyre, sim=sim, references=refs)
-        (out / "grid.json").write_text(json.dumps(rows, indent=2, sort_keys=True) + "\n")
+        (out / "grid.json").write_text(dumps_json(rows))
         metrics["grid"] = rows
-    if plots:
+    if plots and not diverged:
         from slipwmr import plots_turning as pt
 
         pt.fig02_traction(out / "fig02_traction.png", robot, tyre)
@@ -549,44 +507,68 @@ def reproduce(out: Path, note: Any = print) -> dict[str, Any]:
     """``slipwmr reproduce``'s turning part: Sec. 4.2, references, the grid, printed Eq. 66.
 
     Writes ``out/metrics.json``, ``out/grid.json``, ``out/trajectory.csv``, the figures,
-    and ``out/speed_law_paper/`` (the printed speed law of Eq. 66, for the report).
+    and ``out/speed_law_paper/`` (the printed speed law of Eq. 66, for the report), all
+    into ``out`` as one atomic folder.
 
     Returns:
         ``{"main": metrics, "grid": rows, "speed_law_paper": metrics}``.
     """
     robot, tyre, refs, sim = RobotParams(), TyreParams(), ReferenceGains(), TurningSim()
-    metrics = write_outputs(out, tyre.mu, 2.0, robot=robot, tyre=tyre, gains=None, refs=refs,
-                            sim=sim, with_grid=True)
-    rows = metrics.pop("grid")
-    for r in rows:
-        r["meets_bars"] = all(r["bars"].values())
-    note(f"turn mu = {metrics['mu']}, v = 2 m/s: |F3|/peak = {metrics['f3_steady_over_peak']:.4f}"
-         f", radius / limit = {metrics['radius_over_limit']:.4f}; grid: "
-         f"{sum(r['meets_bars'] for r in rows)}/{len(rows)} meet the bars")
-    printed = simulate_turn(tyre.mu, 2.0, robot=robot, tyre=tyre, sim=sim,
-                            controller="eq66_printed").metrics
-    (out / "speed_law_paper").mkdir(exist_ok=True)
-    (out / "speed_law_paper" / "metrics.json").write_text(
-        json.dumps(printed, indent=2, sort_keys=True) + "\n")
-    note(f"printed Eq. 66: speed rms error {printed['speed_rms_error_m_s']:.3g} m/s")
+    with atomic_output_dir(out) as tmp:
+        metrics = _write_into(tmp, tyre.mu, 2.0, robot=robot, tyre=tyre, gains=None,
+                              refs=refs, sim=sim, references=True, plots=True,
+                              with_grid=True)
+        if metrics["diverged"] is not None:
+            raise DivergenceError(f"the Sec. 4.2 turn diverged ({metrics['diverged']})",
+                                  t=float(metrics["diverged_at_s"]), state=None)
+        rows = metrics.pop("grid")
+        for r in rows:
+            r["meets_bars"] = all(r["bars"].values())
+        note(f"turn mu = {fmt(metrics['mu'])}, v = 2 m/s: |F3|/peak = "
+             f"{metrics['f3_steady_over_peak']:.4f}, radius / limit = "
+             f"{metrics['radius_over_limit']:.4f}; grid: "
+             f"{sum(r['meets_bars'] for r in rows)}/{len(rows)} meet the bars")
+        printed = simulate_turn(tyre.mu, 2.0, robot=robot, tyre=tyre, sim=sim,
+                                controller="eq66_printed").metrics
+        (tmp / "speed_law_paper").mkdir()
+        (tmp / "speed_law_paper" / "metrics.json").write_text(dumps_json(printed))
+    note(f"printed Eq. 66: speed rms error {fmt(printed['speed_rms_error_m_s'])} m/s")
     return {"main": metrics, "grid": rows, "speed_law_paper": printed}
 
 
 def run(args: argparse.Namespace) -> int:
-    """``slipwmr turn``: one run plus references; figures, ``trajectory.csv``, ``metrics.json``."""
-    robot, tyre, gains, refs, sim_over = _from_toml(args.params, args.mu)
-    sim = override(TurningSim(t_final=args.t_final), sim_over, "sim")
+    """``slipwmr turn``: one run plus references; figures, ``trajectory.csv``, ``metrics.json``.
+
+    Raises:
+        InvalidParameterError: bad input (the CLI exits 2; nothing is written).
+        DivergenceError: the ESC run diverged or ended early (after writing its rows and
+            metrics, whole).
+    """
+    cfg = load_config(args.params)
+    tyre, gains = _from_config(cfg, args.mu)
+    sim = cfg.turning_sim
+    if args.t_final is not None:
+        sim = replace(sim, t_final=float(args.t_final))
+    require(math.isfinite(args.speed) and 0 < args.speed <= MAX_SPEED, "speed", args.speed,
+            f"must lie in (0, {fmt(MAX_SPEED)}] m/s (the turning law divides by the forward "
+            "speed, Eq. 54)")
+    (gains or TurningGains.rule(tyre, cfg.robot)).check_against(tyre, cfg.robot)
+    check_output_target(args.out)
     out: Path = args.out
-    metrics = write_outputs(out, tyre.mu, args.speed, robot=robot, tyre=tyre, gains=gains,
-                            refs=refs, sim=sim, references=not args.no_references,
+    metrics = write_outputs(out, tyre.mu, args.speed, robot=cfg.robot, tyre=tyre, gains=gains,
+                            refs=cfg.references, sim=sim, references=not args.no_references,
                             plots=not args.no_plots, with_grid=getattr(args, "grid", False))
+    m = metrics
+    if m["diverged"] is not None:
+        raise DivergenceError(
+            f"the turn {m['diverged']}; {m['rows']} recorded row(s) before it and metrics.json written to {out} (no radius is "
+            "fitted from a diverging run)", t=float(m["diverged_at_s"]), state=None)
     if "grid" in metrics:
         rows = metrics["grid"]
         failed = [(r["mu"], r["speed_m_s"]) for r in rows if not all(r["bars"].values())]
         print(f"turn grid: {len(rows) - len(failed)}/{len(rows)} runs meet every bar"
               + (f"; failing (mu, v): {failed}" if failed else ""))
-    m = metrics
-    print(f"turn: mu = {m['mu']}, v = {m['speed_m_s']} m/s: |F3|/peak = "
+    print(f"turn: mu = {fmt(m['mu'])}, v = {fmt(m['speed_m_s'])} m/s: |F3|/peak = "
           f"{m['f3_steady_over_peak']:.4f}, radius {m['steady_radius_m']:.4f} m (limit "
           f"{m['radius_limit_m']:.4f} m), speed rms {m['speed_rms_error_m_s']:.2e} m/s, "
           f"observer rms {m['observer_rms_error_N']:.3f} N, wall {m['wall_time_s']:.2f} s "

@@ -99,9 +99,13 @@ def test_grid_meets_the_bars(mu: float, speed: float) -> None:
 
 
 def test_printed_eq66_destabilises_the_speed_loop() -> None:
+    """The printed Eq. 66 spins a wheel up past 1e4 rad/s (1.2e7 rad/s by 10 s unbounded):
+    a divergence, flagged, with no radius fitted from it."""
     m = T.simulate_turn(0.3, 2.0, controller="eq66_printed").metrics
-    assert m["speed_rms_error_m_s"] > 0.5
-    assert m["f3_steady_over_peak"] < 0.5
+    assert m["diverged"] is not None and "th" in m["diverged"], m
+    assert 0 < m["diverged_at_s"] < 10.0
+    assert m["steady_radius_m"] is None and m["speed_rms_error_m_s"] is None
+    assert T.bars(m) == dict.fromkeys(T.BARS, False)
 
 
 def test_paper_alpha_is_fragile() -> None:
