@@ -138,3 +138,65 @@ def test_cli_writes_every_output(tmp_path: Path) -> None:
                 "observer_rms_error_N", "torque_rms_Nm", "wall_time_s", "steps", "references"):
         assert key in m, key
     assert m["radius_limit_m"] == pytest.approx(m["point_mass_radius_limit_m"], rel=1e-3)
+
+
+# --- issue 11.3: a diverging turn exits 3; issue 12.1: parameters -----------------------
+
+
+def test_diverging_turn_exits_3_and_writes_rows_and_metrics(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """[turning] T_f = 1e-7 makes the observer filter blow up within 10 ms: exit 3, the
+    rows before the divergence and metrics.json written whole, no radius fitted."""
+    f = tmp_path / "p.toml"
+    f.write_text("[turning]\nT_f = 1e-7\n")
+    out = tmp_path / "o"
+    assert cli.main(["turn", "--params", str(f), "--t-final", "1", "--no-plots",
+                     "--out", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert "diverged" in err and "Traceback" not in err
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["diverged"] and m["diverged_at_s"] < 0.1
+    assert m["steady_radius_m"] is None and m["radius_over_limit"] is None
+    rows = (out / "trajectory.csv").read_text().splitlines()
+    assert len(rows) - 1 == m["rows"] >= 1
+    assert "nan" not in (out / "trajectory.csv").read_text().lower()
+
+
+def test_tyre_mu_is_used_when_mu_is_not_given() -> None:
+    """Issue 12: simulate_turn(tyre=TyreParams(mu=0.6)) ran at mu = 0.3."""
+    run = T.simulate_turn(tyre=T.TyreParams(mu=0.6), sim=T.TurningSim(t_final=0.1))
+    assert run.metrics["mu"] == 0.6 and run.tyre.mu == 0.6
+    p = run.result.meta["params"]["p"]
+    assert p["K1y"] == pytest.approx(0.6 * ROBOT.m * ROBOT.g, rel=1e-12)
+    assert run.metrics["f3_peak_N"] == pytest.approx(0.6 * ROBOT.m * ROBOT.g, rel=1e-6)
+    # an explicit mu still wins over the tyre's
+    assert T.simulate_turn(0.4, tyre=T.TyreParams(mu=0.6),
+                           sim=T.TurningSim(t_final=0.1)).metrics["mu"] == 0.4
+
+
+def test_friction_is_derived_from_mu_and_m() -> None:
+    from slipwmr.params import full_plant_params
+
+    for m, mu in ((17.0, 0.3), (30.0, 0.3), (17.0, 0.9)):
+        p = full_plant_params(RobotParams(m=m), T.TyreParams(mu=mu))
+        assert p["K1y"] == pytest.approx(mu * m * 9.81, rel=1e-15)
+        assert p["K1x"] == pytest.approx(mu * m * 9.81 / 2, rel=1e-15)
+    from slipwmr import describe
+
+    assert set(full_plant_params(ROBOT, T.TyreParams())) == set(
+        describe("model_full_rhs").input("p").labels)
+
+
+def test_mismatch_loop_reads_its_own_parameters() -> None:
+    """The controller reads p_model, the plant p: an exact model gives the same run as the
+    shared loop; a wrong model (mu 0.5 believed, 0.3 real) changes the run."""
+    sim = T.TurningSim(t_final=0.5)
+    same = T.simulate_turn(0.3, 2.0, sim=sim)
+    exact = T.simulate_turn(0.3, 2.0, sim=sim, model_tyre=T.TyreParams(mu=0.3))
+    assert exact.metrics["model_mismatch"] and not same.metrics["model_mismatch"]
+    assert abs(exact.result.x - same.result.x).max() <= 1e-12
+    wrong = T.simulate_turn(0.3, 2.0, sim=sim, model_tyre=T.TyreParams(mu=0.5))
+    assert wrong.result.meta["params"]["p_model"]["K1y"] == pytest.approx(0.5 * 17 * 9.81)
+    assert wrong.result.meta["params"]["p"]["K1y"] == pytest.approx(0.3 * 17 * 9.81)
+    assert abs(wrong.result.x - same.result.x).max() > 1e-3
+    assert "p_model" in T._loop("esc", mismatch=True).param_labels
