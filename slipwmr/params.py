@@ -78,6 +78,28 @@ def require(cond: bool, name: str, value: float, rule: str) -> None:
         raise InvalidParameterError(f"{name} = {fmt(value)}: {rule}")
 
 
+#: the most work one command-line run may ask for (issue 11.4): control samples and RK4
+#: steps. The Sec. 4.1 run is 2e5 samples; a 2,000 s regulation run 2e6.
+MAX_SAMPLES = 5e6
+MAX_RK4_STEPS = 1e8
+
+
+def check_work(t_final: float, dt: float, substeps: float, what: str) -> None:
+    """Refuse a run whose sample or RK4-step count exceeds :data:`MAX_SAMPLES` /
+    :data:`MAX_RK4_STEPS`, naming the numbers (before anything is compiled or run).
+
+    Raises:
+        InvalidParameterError: the run is too long or too finely stepped.
+    """
+    samples = t_final / dt
+    steps = samples * substeps
+    if not (samples <= MAX_SAMPLES and steps <= MAX_RK4_STEPS):
+        raise InvalidParameterError(
+            f"{what}: t_final / dt = {fmt(samples)} samples x {fmt(substeps)} RK4 sub-steps "
+            f"= {fmt(steps)} steps; a run may take at most {fmt(MAX_SAMPLES)} samples and "
+            f"{fmt(MAX_RK4_STEPS)} steps (shorten t_final, or raise dt or eps_v)")
+
+
 def require_range(obj: object, ranges: Mapping[str, tuple[float, float]], section: str,
                   why: str) -> None:
     """Raise :class:`InvalidParameterError` unless ``lo <= obj.<name> <= hi`` for each entry."""
@@ -145,8 +167,9 @@ class LinearTraction:
                  "must be > 0 (Eq. 8: traction grows with slip ratio)")
         require(self.beta < 0, "traction.beta", self.beta,
                  "must be < 0 (Eq. 8: lateral traction opposes lateral slip)")
-        require(self.eps_v > 0, "traction.eps_v", self.eps_v,
-                 "must be > 0 (it regularises the 0/0 of the slip definitions at rest)")
+        require(1e-9 <= self.eps_v <= 1.0, "traction.eps_v", self.eps_v,
+                 "must lie in [1e-09, 1] m/s (it regularises the 0/0 of the slip definitions "
+                 "at rest)")
 
 
 @dataclass(frozen=True)
@@ -302,7 +325,8 @@ class TyreParams:
             require(E < 1, f"tyre.E_{lat}", E,
                      "must be < 1: E >= 1 makes the Magic Formula's inner argument "
                      "non-increasing in slip")
-        require(self.eps_v > 0, "tyre.eps_v", self.eps_v, "must be > 0")
+        require(1e-9 <= self.eps_v <= 1.0, "tyre.eps_v", self.eps_v,
+                "must lie in [1e-09, 1] m/s (the speed regularisation of the slips)")
 
     def p_full(self, robot: RobotParams) -> dict[str, float]:
         """The ``p`` input of ``model_full_rhs`` by label (:func:`full_plant_params`)."""

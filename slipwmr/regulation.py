@@ -59,6 +59,7 @@ from slipwmr.params import (  # the dataclasses live in params; re-exported from
     RobotParams,
     Setup,
     Start,
+    check_work,
     fmt,
     load_config,
     vector,
@@ -488,6 +489,8 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidParameterError(
                 f"--{name} {fmt(xs[i])}: the start must lie inside the divergence bounds "
                 f"({fmt(lo)}, {fmt(hi)}) m (a run leaving them counts as diverged)")
+    for law in {args.law, *(() if args.no_baseline else ("baseline",))}:
+        check_work(setup.sim.t_final, setup.sim.dt, auto_substeps(setup, law), f"law {law}")
     check_output_target(args.out)
     t0 = time.perf_counter()
     main = simulate_regulation(args.law, start, setup, require_condition=args.require_condition)

@@ -63,6 +63,7 @@ from slipwmr.params import (  # the dataclasses live in params; re-exported from
     TurningGains,
     TurningSim,
     TyreParams,
+    check_work,
     fmt,
     full_plant_params,
     load_config,
@@ -553,6 +554,8 @@ def run(args: argparse.Namespace) -> int:
             f"must lie in (0, {fmt(MAX_SPEED)}] m/s (the turning law divides by the forward "
             "speed, Eq. 54)")
     (gains or TurningGains.rule(tyre, cfg.robot)).check_against(tyre, cfg.robot)
+    runs = (1 if args.no_references else 3) + (9 if getattr(args, "grid", False) else 0)
+    check_work(sim.t_final * runs, sim.dt, sim.substeps, f"turn ({runs} runs, together)")
     check_output_target(args.out)
     out: Path = args.out
     metrics = write_outputs(out, tyre.mu, args.speed, robot=cfg.robot, tyre=tyre, gains=gains,
