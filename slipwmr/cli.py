@@ -21,7 +21,7 @@ import os
 import signal
 import sys
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from types import FrameType
 
 from slipwmr.errors import (
@@ -139,9 +139,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     Every error ends in one line on stderr (set ``SLIPWMR_DEBUG=1`` for the traceback of
     an unexpected one).
     """
-    args = build_parser().parse_args(argv)
+    rc = _run(argv)
+    if argv is None:  # the console script: an interrupt from here on must not print a
+        for sig in (signal.SIGINT, signal.SIGTERM):  # traceback on the way out
+            with suppress(ValueError):
+                signal.signal(sig, signal.SIG_IGN)
+    return rc
+
+
+def _run(argv: Sequence[str] | None) -> int:
     try:
         with _sigterm_interrupts():
+            args = build_parser().parse_args(argv)
             return int(args.func(args))
     except KeyboardInterrupt:
         print("slipwmr: interrupted; nothing partial was written (an earlier result is left "
