@@ -43,7 +43,6 @@ sub-step, 10 kHz).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -238,8 +237,9 @@ def _loop(controller: str, mismatch: bool = False) -> Any:
         for port in gen.describe(name).inputs:
             labels[rename.get(port.name, port.name)] = port.labels
             units[rename.get(port.name, port.name)] = port.units
-    labels.pop("x"), labels.pop("u", None)
-    units.pop("x"), units.pop("u", None)
+    for group in ("x", "u"):  # the plant's, from its manifest entry
+        labels.pop(group, None)
+        units.pop(group, None)
     return ClosedLoop.from_generated(
         "model_full_rhs", _renamed(gen.load(CONTROLLERS[controller]), rename),
         _renamed(gen.load("turning_controller_dynamics"), rename), "turning_signals",
@@ -564,8 +564,9 @@ def run(args: argparse.Namespace) -> int:
     m = metrics
     if m["diverged"] is not None:
         raise DivergenceError(
-            f"the turn {m['diverged']}; {m['rows']} recorded row(s) before it and metrics.json written to {out} (no radius is "
-            "fitted from a diverging run)", t=float(m["diverged_at_s"]), state=None)
+            f"the turn {m['diverged']}; {m['rows']} recorded row(s) before it and "
+            f"metrics.json written to {out} (no radius is fitted from a diverging run)",
+            t=float(m["diverged_at_s"]), state=None)
     if "grid" in metrics:
         rows = metrics["grid"]
         failed = [(r["mu"], r["speed_m_s"]) for r in rows if not all(r["bars"].values())]
