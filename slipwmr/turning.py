@@ -533,7 +533,9 @@ def reproduce(out: Path, note: Any = print) -> dict[str, Any]:
                                 controller="eq66_printed").metrics
         (tmp / "speed_law_paper").mkdir()
         (tmp / "speed_law_paper" / "metrics.json").write_text(dumps_json(printed))
-    note(f"printed Eq. 66: speed rms error {fmt(printed['speed_rms_error_m_s'])} m/s")
+    note("printed Eq. 66: " + (f"diverged at t = {fmt(printed['diverged_at_s'])} s "
+                               f"({printed['diverged']})" if printed["diverged"] else
+                               f"speed rms error {fmt(printed['speed_rms_error_m_s'])} m/s"))
     return {"main": metrics, "grid": rows, "speed_law_paper": printed}
 
 
