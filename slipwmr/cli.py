@@ -32,7 +32,6 @@ from slipwmr.errors import (
     StaleGeneratedError,
     UnknownFunctionError,
 )
-from slipwmr.params import fmt
 
 #: modules that contribute a subcommand through add_parser/run
 COMMAND_MODULES = ("slipwmr.regulation", "slipwmr.turning", "slipwmr.reproduce")
@@ -112,21 +111,55 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_SIGNALLED: list[int] = []
+
+
 @contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
-    """Turn SIGTERM into ``KeyboardInterrupt`` (so outputs are cleaned up as on Ctrl-C)."""
+def _interrupts() -> Iterator[None]:
+    """SIGINT and SIGTERM raise ``KeyboardInterrupt`` and are remembered.
+
+    Remembered because a ``KeyboardInterrupt`` raised inside a CasADi (SWIG) call can
+    surface as another exception (``SystemError``, or ``NotImplementedError`` from the
+    overload dispatch) that no longer names it; outputs are cleaned up as on Ctrl-C.
+    """
     def handler(signum: int, frame: FrameType | None) -> None:
+        _SIGNALLED.append(signum)
         raise KeyboardInterrupt
 
+    _SIGNALLED.clear()
     try:
-        old = signal.signal(signal.SIGTERM, handler)
+        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)
+               if signal.getsignal(s) is not signal.SIG_IGN}  # nohup'd / background: keep
     except ValueError:  # not the main thread: leave signals alone
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+INTERRUPTED = ("slipwmr: interrupted; nothing partial was written (an earlier result is left "
+               "as it was)")
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` (e.g. SWIG's ``SystemError``) wraps a ``KeyboardInterrupt``."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+
+
+def _fmt(value: object) -> str:
+    from slipwmr.params import fmt  # lazily: keep the unguarded start-up short (numpy)
+
+    return fmt(value)
 
 
 def _unknown_function(exc: StaleGeneratedError) -> bool:
@@ -149,18 +182,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(argv: Sequence[str] | None) -> int:
     try:
-        with _sigterm_interrupts():
+        with _interrupts():
             args = build_parser().parse_args(argv)
             return int(args.func(args))
     except KeyboardInterrupt:
-        print("slipwmr: interrupted; nothing partial was written (an earlier result is left "
-              "as it was)", file=sys.stderr)
+        print(INTERRUPTED, file=sys.stderr)
         return EXIT_INTERRUPTED
     except (InvalidParameterError, SingularStateError) as exc:
         print(f"slipwmr: invalid input: {exc}", file=sys.stderr)
         return EXIT_INVALID
     except DivergenceError as exc:
-        print(f"slipwmr: the run diverged at t = {fmt(exc.t)} s: {exc}", file=sys.stderr)
+        print(f"slipwmr: the run diverged at t = {_fmt(exc.t)} s: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
     except StaleGeneratedError as exc:
         if _unknown_function(exc):
@@ -176,10 +208,13 @@ def _run(argv: Sequence[str] | None) -> int:
               file=sys.stderr)
         return EXIT_OTHER
     except Exception as exc:  # last resort: one line, never a traceback (unless asked)
+        if _SIGNALLED or _caused_by_interrupt(exc):  # Ctrl-C inside CasADi arrives wrapped
+            print(INTERRUPTED, file=sys.stderr)
+            return EXIT_INTERRUPTED
         if os.environ.get("SLIPWMR_DEBUG"):
             raise
         print(f"slipwmr: unexpected error (a bug; please report it, SLIPWMR_DEBUG=1 shows "
-              f"the traceback): {type(exc).__name__}: {fmt(str(exc))}", file=sys.stderr)
+              f"the traceback): {type(exc).__name__}: {_fmt(str(exc))}", file=sys.stderr)
         return EXIT_OTHER
 
 

@@ -502,6 +502,10 @@ def load_toml(path: str | Path) -> dict[str, dict[str, Any]]:
     Raises:
         InvalidParameterError: unreadable or not UTF-8, not TOML, or a non-table entry.
     """
+    if not Path(path).is_file():
+        raise InvalidParameterError(f"cannot read parameter file {path}: "
+                                    + ("not a regular file" if Path(path).exists()
+                                       else "no such file"))
     try:
         data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
     except UnicodeDecodeError as exc:

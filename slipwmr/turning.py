@@ -566,7 +566,7 @@ def run(args: argparse.Namespace) -> int:
     m = metrics
     if m["diverged"] is not None:
         raise DivergenceError(
-            f"the turn {m['diverged']}; {m['rows']} recorded row(s) before it and "
+            f"turn: {m['diverged']}; {m['rows']} recorded row(s) before it and "
             f"metrics.json written to {out} (no radius is fitted from a diverging run)",
             t=float(m["diverged_at_s"]), state=None)
     if "grid" in metrics:
