@@ -181,3 +181,24 @@ def test_interrupt_leaves_previous_result_intact(tmp_path: Path, sig: signal.Sig
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert [p.name for p in tmp_path.iterdir()] == ["turn"]
     json.loads((out / "metrics.json").read_text())
+
+
+@pytest.mark.parametrize("cmd", ["regulate", "turn", "reproduce"])
+def test_unwritable_out_exits_2_even_as_root(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                             monkeypatch: pytest.MonkeyPatch, cmd: str) -> None:
+    """The read-only case where root ignores permissions: a folder that access() calls
+    unwritable, and a PermissionError while creating the temporary folder."""
+    import slipwmr.outputs as O
+
+    monkeypatch.setattr(O.os, "access", lambda *a, **k: False)
+    assert cli.main([cmd, *FAST.get(cmd, []), "--out", str(tmp_path / "o")]) == 2
+    assert "not writable" in _one_line_error(capsys)
+    monkeypatch.undo()
+
+    def denied(*a: object, **k: object) -> str:
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(O.tempfile, "mkdtemp", denied)
+    assert cli.main([cmd, *FAST.get(cmd, []), "--out", str(tmp_path / "o")]) == 2
+    assert "Permission denied" in _one_line_error(capsys)
+    assert not (tmp_path / "o").exists()
