@@ -1,7 +1,13 @@
 """Validated, frozen parameter sets (Sec. 4.1 defaults) and their TOML form.
 
-Each dataclass validates itself on construction and raises
-:class:`slipwmr.errors.InvalidParameterError` naming the parameter and the rule.
+Every parameter dataclass lives here (robot, traction, regulation and baseline gains,
+start, sampling; tyre, turning and reference gains), re-exported by the modules that use
+them. Each validates itself on construction and raises
+:class:`slipwmr.errors.InvalidParameterError` naming the parameter and the rule (values
+shown by :func:`fmt`). Derived dependencies are computed by name:
+:func:`full_plant_params` builds the full plant's ``p`` with the friction of
+:func:`friction`. :func:`load_config` reads a whole parameter file and validates every
+section against every rule, whichever command reads it.
 Parameter *vectors* for the emitted functions are built by name from the
 manifest's input labels (:func:`vector`), so the order lives in one place
 (``derive/symbols.py``, recorded in ``generated/manifest.json``).

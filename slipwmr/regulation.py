@@ -52,21 +52,18 @@ from numpy.typing import NDArray
 from slipwmr.errors import DivergenceError, InvalidParameterError, SingularStateError
 from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
 from slipwmr.params import (  # the dataclasses live in params; re-exported from here
-    BaselineGains,
-    LinearTraction,
-    RegulationGains,
-    RegulationSim,
-    RobotParams,
-    Setup,
-    Start,
+    BaselineGains as BaselineGains,
+    LinearTraction as LinearTraction,
+    RegulationGains as RegulationGains,
+    RegulationSim as RegulationSim,
+    RobotParams as RobotParams,
+    Setup as Setup,
+    Start as Start,
     check_work,
     fmt,
     load_config,
     vector,
 )
-
-__all__ = ["BaselineGains", "LinearTraction", "RegulationGains", "RegulationSim",
-           "RobotParams", "Setup", "Start"]
 
 LAWS: tuple[str, ...] = ("corrected", "derived", "paper")
 DEFAULT_LAW = "corrected"

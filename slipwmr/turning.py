@@ -57,11 +57,11 @@ from slipwmr.errors import DivergenceError, InvalidParameterError
 from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
 from slipwmr.params import (  # the dataclasses live in params; re-exported from here
     Config,
-    ReferenceGains,
+    ReferenceGains as ReferenceGains,
     RobotParams,
-    TurningGains,
-    TurningSim,
-    TyreParams,
+    TurningGains as TurningGains,
+    TurningSim as TurningSim,
+    TyreParams as TyreParams,
     check_work,
     fmt,
     full_plant_params,
