@@ -2,19 +2,55 @@
 
 matplotlib is imported inside each function (Agg backend), so importing this module
 costs nothing; labels and units come from the run's columns.
+
+Data flows one way: :mod:`slipwmr.turning` computes (runs, tyre curves, peaks) and
+passes them in; this module only draws and never imports :mod:`slipwmr.turning`.
+The runs it draws are anything shaped like :class:`slipwmr.turning.TurnRun`
+(:class:`TurnRunLike`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from slipwmr.params import RobotParams
-    from slipwmr.turning import TurnRun, TyreParams
+#: Fig. 2's friction coefficients and slip grids: the caller evaluates the tyre curves
+#: (``slipwmr.turning.tyre_curves(tyre, robot, -FIG02_SA, FIG02_SR)``) on them
+FIG02_MUS: tuple[float, ...] = (0.7, 0.3)
+FIG02_SA: NDArray[np.float64] = np.linspace(0.0, 0.6, 601)
+FIG02_SR: NDArray[np.float64] = np.linspace(0.0, 1.0, 601)
+
+
+class PeaksLike(Protocol):
+    """What the figures read of :class:`slipwmr.turning.TyrePeaks`."""
+
+    @property
+    def f3_peak_N(self) -> float: ...
+    @property
+    def sa_peak(self) -> float: ...
+    @property
+    def sa_band(self) -> tuple[float, float]: ...
+    @property
+    def fx_peak_N(self) -> float: ...
+    @property
+    def sr_peak(self) -> float: ...
+
+
+class TurnRunLike(Protocol):
+    """What the figures read of :class:`slipwmr.turning.TurnRun`."""
+
+    @property
+    def result(self) -> Any: ...
+    @property
+    def metrics(self) -> dict[str, Any]: ...
+    @property
+    def tyre(self) -> Any: ...
+    @property
+    def peaks(self) -> PeaksLike: ...
 
 
 def _plt() -> Any:
@@ -33,26 +69,25 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _label(run: TurnRun, name: str) -> str:
+def _label(run: TurnRunLike, name: str) -> str:
     unit = run.result.unit(name)
     return f"{name} [{unit}]" if unit else name
 
 
-def fig02_traction(path: Path, robot: RobotParams, tyre: TyreParams,
-                   mus: tuple[float, ...] = (0.7, 0.3)) -> Path:
-    """Fig. 2: (a) lateral traction vs slip angle, (b) longitudinal vs slip ratio, per mu."""
-    from dataclasses import replace
+def fig02_traction(path: Path, curves: Mapping[float, tuple[NDArray[np.float64], PeaksLike]]
+                   ) -> Path:
+    """Fig. 2: (a) lateral traction vs slip angle, (b) longitudinal vs slip ratio, per mu.
 
-    from slipwmr.turning import tyre_curves, tyre_peaks
-
+    Args:
+        path: the PNG to write.
+        curves: per friction coefficient, the tyre curves evaluated on
+            ``(-FIG02_SA, FIG02_SR)`` (rows ``F3, Fx, ...`` of
+            ``slipwmr.turning.tyre_curves``) and the peaks (``tyre_peaks``).
+    """
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    sa = np.linspace(0.0, 0.6, 601)
-    sr = np.linspace(0.0, 1.0, 601)
-    for mu in mus:
-        ty = replace(tyre, mu=mu)
-        cur = tyre_curves(ty, robot, -sa, sr)
-        pk = tyre_peaks(ty, robot)
+    sa, sr = FIG02_SA, FIG02_SR
+    for mu, (cur, pk) in curves.items():
         a.plot(np.degrees(sa), cur[0], label=f"mu = {mu}")
         a.plot(np.degrees(-pk.sa_peak), pk.f3_peak_N, "k.", ms=8)
         b.plot(sr, cur[1], label=f"mu = {mu}")
@@ -66,7 +101,7 @@ def fig02_traction(path: Path, robot: RobotParams, tyre: TyreParams,
     return _save(fig, path)
 
 
-def fig08_trajectory(path: Path, run: TurnRun) -> Path:
+def fig08_trajectory(path: Path, run: TurnRunLike) -> Path:
     """Fig. 8: path of the centre of mass, with the tyre-limit circle for comparison."""
     plt = _plt()
     res = run.result
@@ -83,7 +118,7 @@ def fig08_trajectory(path: Path, run: TurnRun) -> Path:
     return _save(fig, path)
 
 
-def fig09_lateral_slip(path: Path, run: TurnRun) -> Path:
+def fig09_lateral_slip(path: Path, run: TurnRunLike) -> Path:
     """Fig. 9: lateral slip speed and slip angle, with the optimum slip angle."""
     plt = _plt()
     res = run.result
@@ -100,7 +135,7 @@ def fig09_lateral_slip(path: Path, run: TurnRun) -> Path:
     return _save(fig, path)
 
 
-def fig10_lateral_force(path: Path, run: TurnRun) -> Path:
+def fig10_lateral_force(path: Path, run: TurnRunLike) -> Path:
     """Fig. 10: actual and observed lateral traction, with the tyre's peak."""
     plt = _plt()
     res = run.result
@@ -114,7 +149,7 @@ def fig10_lateral_force(path: Path, run: TurnRun) -> Path:
     return _save(fig, path)
 
 
-def fig11_wheel_torques(path: Path, run: TurnRun) -> Path:
+def fig11_wheel_torques(path: Path, run: TurnRunLike) -> Path:
     """Fig. 11: wheel torques (held per control sample)."""
     plt = _plt()
     res = run.result
@@ -127,7 +162,7 @@ def fig11_wheel_torques(path: Path, run: TurnRun) -> Path:
     return _save(fig, path)
 
 
-def fig12_references(path: Path, runs: Mapping[str, TurnRun]) -> Path:
+def fig12_references(path: Path, runs: Mapping[str, TurnRunLike]) -> Path:
     """Ours: ESC vs the known-optimal slip-angle regulator vs the pure-rolling command."""
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.8))

@@ -535,7 +535,9 @@ def write_outputs(out: Path, mu: float, speed: float, *, robot: RobotParams,
     if plots:
         from slipwmr import plots_turning as pt
 
-        pt.fig02_traction(out / "fig02_traction.png", robot, tyre)
+        pt.fig02_traction(out / "fig02_traction.png", {  # plots draw, turning computes
+            mu_: (tyre_curves(replace(tyre, mu=mu_), robot, -pt.FIG02_SA, pt.FIG02_SR),
+                  tyre_peaks(replace(tyre, mu=mu_), robot)) for mu_ in pt.FIG02_MUS})
         pt.fig08_trajectory(out / "fig08_trajectory.png", main)
         pt.fig09_lateral_slip(out / "fig09_lateral_slip.png", main)
         pt.fig10_lateral_force(out / "fig10_lateral_force.png", main)
