@@ -42,6 +42,7 @@ import os
 import re
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,7 @@ from numpy.typing import NDArray
 from slipwmr.errors import InvalidParameterError, UnsupportedPlatformError
 from slipwmr.params import RobotParams, override
 
-__all__ = ["Animation", "RunView", "add_parser", "animate", "load_run", "run"]
+__all__ = ["Animation", "RunView", "add_parser", "animate", "load_run", "reproduce", "run"]
 
 _HEADER_RE = re.compile(r"^(?P<name>.*?)\s*\[(?P<unit>[^\]]*)\]$")
 #: required columns and the units they may carry (angles: "1" or "rad")
@@ -63,6 +64,8 @@ REQUIRED: dict[str, tuple[str, ...]] = {
 FORCES: dict[str, tuple[str, ...]] = {"F1": ("N",), "F2": ("N",), "F3": ("N",)}
 SLIPS: tuple[str, ...] = ("sa", "sr1", "sr2")
 DEFAULT_FRAMES, DEFAULT_FPS, DEFAULT_DPI = 60, 12, 80
+#: the animations ``slipwmr reproduce`` writes (:func:`reproduce`; the report cites them)
+ANIM_REGULATION, ANIM_TURNING = "anim_regulation.gif", "anim_turning.gif"
 
 
 @dataclass(frozen=True)
@@ -521,6 +524,28 @@ def animate(run_dir: str | Path, out: str | Path | None = None, *, fps: float = 
 
         plt.close(scene.fig)
     return Animation(out, len(idx), time.perf_counter() - t0, view)
+
+
+def reproduce(out: Path, regulation_law: str, note: Callable[[str], None] | None = None
+              ) -> list[Path]:
+    """``slipwmr reproduce``'s animations: the regulation run and the turn, one GIF each.
+
+    Args:
+        out: the reproduce folder (with ``regulation/<law>/`` and ``turning/`` written).
+        regulation_law: the regulation law to draw (its folder).
+        note: optional ``callable(str)`` for progress lines.
+
+    Returns:
+        ``[out/regulation/<law>/ANIM_REGULATION, out/turning/ANIM_TURNING]``.
+    """
+    paths = []
+    for run_dir, name in ((out / "regulation" / regulation_law, ANIM_REGULATION),
+                          (out / "turning", ANIM_TURNING)):
+        a = animate(run_dir, run_dir / name)
+        if note is not None:
+            note(f"{a.path.relative_to(out)}: {a.frames} frames in {a.seconds:.1f} s")
+        paths.append(a.path)
+    return paths
 
 
 # --- CLI ----------------------------------------------------------------------------------

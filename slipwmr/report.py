@@ -8,8 +8,21 @@ nothing here types a verdict by hand. A claim's verdict is
   law (or our smallest change to it) but not of the printed one;
 * ``fails``: no law we ran achieves it.
 
-:func:`claims` builds the rows, :func:`write` renders ``report.md`` and a
-self-contained ``report.html`` (figures embedded as base64).
+The report is organised for a reader: a verdict summary first, then one part per
+topic (:data:`PARTS`), each claim with its own figures beside it (a caption saying
+what to look at and the paper's figure number, from :data:`CAPTIONS`), the figures
+of a part that no claim cites after its claims, and an index of figures at the end.
+
+Adding a section (a new scenario, the robot world, sweeps): write a builder that
+returns :class:`Claim` rows with ``part="<key>"`` and ``figures=("<dir>/<file>",
+...)`` (paths relative to the report folder), give each new figure file name a
+:data:`CAPTIONS` entry (``tests/test_report.py`` fails on a figure without one), add
+a :class:`Part` to :data:`PARTS` if the key is new (``"robot world"`` and
+``"sweeps"`` are reserved), and append the rows in ``slipwmr/reproduce.py``.
+
+The claim builders are :func:`paper_check_claim`, :func:`regulation_claims` and
+:func:`turning_claims`; :func:`write` renders ``report.md`` and a self-contained
+``report.html`` (figures and animations embedded as base64).
 """
 
 from __future__ import annotations
@@ -17,17 +30,22 @@ from __future__ import annotations
 import base64
 import html
 import json
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+import os
+import re
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 Metrics = Mapping[str, Any]
 
+from slipwmr.animate import ANIM_REGULATION, ANIM_TURNING
+
 
 @dataclass(frozen=True)
 class Claim:
-    """One row of the report.
+    """One claim of the report.
 
     Attributes:
         claim: what the paper says.
@@ -35,6 +53,8 @@ class Claim:
         result: what we measured, in words and numbers.
         verdict: ``holds`` | ``holds only after correction`` | ``fails``.
         evidence: metric names, figure files and paper-check entries behind it.
+        part: the part of the report it belongs to (a :data:`PARTS` key).
+        figures: figure files drawn beside it, relative to the report folder.
     """
 
     claim: str
@@ -42,6 +62,134 @@ class Claim:
     result: str
     verdict: str
     evidence: str
+    part: str = "other"
+    figures: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Part:
+    """A part of the report: a topic with its claims and figures.
+
+    Attributes:
+        key: what :attr:`Claim.part` says; also the first folder of its figures
+            (``regulation/...``), which places uncited figures.
+        title: the heading.
+        intro: one or two sentences saying what was run.
+    """
+
+    key: str
+    title: str
+    intro: str
+
+
+PARTS: list[Part] = [
+    Part("paper check", "The algebra: the paper's equations re-derived",
+         "Each typeset equation is compared with the SymPy derivation in derive/ "
+         "(generated/paper_check.json). The errata are listed with their consequences."),
+    Part("regulation", "Regulation to a point (Sec. 3.1, 4.1)",
+         "The σ-process law on the Sec. 3.1 design plant from the Sec. 4.1 start "
+         "[-2, -1, π/2], with the law as printed (paper), as derived, as corrected (ours), "
+         "and a pure-rolling baseline (ours)."),
+    Part("turning", "Turning at the friction limit (Sec. 3.2, 4.2)",
+         "The extremum-seeking turning law with the sliding-mode speed law and the "
+         "lateral-force observer on the full plant (Magic Formula tyres), μ = 0.3, 2 m/s."),
+    # reserved: the robot's world (issue 13) and sweeps at scale (issue 14) plug in here
+    Part("robot world", "The robot in a world (ours)",
+         "Closed loops of the robot in an environment beyond the paper's scenarios."),
+    Part("sweeps", "Sweeps at scale (ours)",
+         "Many runs over parameter grids, stored and summarised."),
+    Part("other", "Other results", "Claims and figures that belong to no part above."),
+]
+
+
+@dataclass(frozen=True)
+class FigureInfo:
+    """The caption of a kind of figure (by file stem).
+
+    Attributes:
+        title: what it shows.
+        look_at: what to look at, in one sentence.
+        paper_fig: the paper's figure number (``"Fig. 3"``), or ``None`` if it is ours.
+    """
+
+    title: str
+    look_at: str
+    paper_fig: str | None = None
+
+
+CAPTIONS: dict[str, FigureInfo] = {
+    "fig02_traction": FigureInfo(
+        "Tyre traction of the Magic Formula (Eq. 6) at μ = 0.7 and 0.3: (a) lateral force "
+        "F3 against slip angle, (b) longitudinal force against slip ratio, peaks marked",
+        "the peak the turning law has to find, and how it scales with μ", "Fig. 2"),
+    "fig03_trajectory": FigureInfo(
+        "Path of the axle centre P_o from the start (dot) towards the goal (star); the "
+        "baseline dashed",
+        "where each path ends: on the star, beside it, or cut off where the law diverged",
+        "Fig. 3"),
+    "fig04_configuration": FigureInfo(
+        "The configuration x0, y0, φ against time",
+        "φ falling to 0 without turning back (monotone) and x0, y0 settling at 0", "Fig. 4"),
+    "fig05_lateral_slip": FigureInfo(
+        "Lateral slip speed η̇ against time",
+        "how fast the robot slides sideways and whether it dies out", "Fig. 5"),
+    "fig06_longitudinal_slip": FigureInfo(
+        "Longitudinal slip speeds r θ̇_i − v_i of wheel 1 (right) and wheel 2 (left)",
+        "which wheel slips more while the robot turns (the paper: the left one, turning "
+        "right)", "Fig. 6"),
+    "fig07_wheel_speeds": FigureInfo(
+        "The wheel-speed inputs θ̇1, θ̇2 against time",
+        "whether they stay bounded and go to zero at the goal", "Fig. 7"),
+    "fig07b_baseline_comparison": FigureInfo(
+        "Distance of P_o from the goal and |φ| on a log scale for every law and the "
+        "pure-rolling baseline; dotted: the 1 cm / 0.01 rad settle band",
+        "a straight line in the |φ| panel is exponential decay (its slope is the rate, "
+        "k1 by Eq. 32); a curve that levels off above the band never reaches the goal"),
+    "fig08_trajectory": FigureInfo(
+        "Path of the centre of mass during the turn, with the dashed circle of the "
+        "tightest radius the tyres allow, m v²/F3_peak",
+        "the radius of the circle the path settles on against the dashed circle's radius "
+        "(the dashed circle starts where the robot starts; the path's circle is shifted by "
+        "the spiral-in)", "Fig. 8"),
+    "fig09_lateral_slip": FigureInfo(
+        "Lateral slip speed and slip angle; dashed: the slip angle of the F3 peak, grey "
+        "band: |F3| ≥ 97 % of the peak",
+        "whether the slip angle settles inside the grey band", "Fig. 9"),
+    "fig10_lateral_force": FigureInfo(
+        "Actual lateral force F3, the observer's estimate (filter output, Eq. 73) and the "
+        "tyre's peak (dotted)",
+        "the actual force reaching the dotted peak and staying there, and the dashed "
+        "estimate lying on the actual force", "Fig. 10"),
+    "fig11_wheel_torques": FigureInfo(
+        "Wheel torques τ1 (right), τ2 (left), held per control sample",
+        "the switching of the sliding-mode speed law and its size", "Fig. 11"),
+    "fig12_references": FigureInfo(
+        "The ESC law against two references: a slip-angle regulator told the optimal slip "
+        "angle, and a pure-rolling command asking for 0.8 x the limit radius",
+        "whether the ESC path and force match the regulator that knows the optimum, and "
+        "how far pure rolling slides wide"),
+    "anim_regulation": FigureInfo(
+        "Animation (slipwmr animate) of the Sec. 4.1 run with the corrected law: top view "
+        "and a close-up that follows the robot, wheel velocities with the lateral slip "
+        "part (magnified as the legend says), traction forces of the linear design model "
+        "(Eq. 8, no friction limit: bars relative to the run's largest force)",
+        "the robot backing and turning onto the goal while the sideways slip stays small"),
+    "anim_turning": FigureInfo(
+        "Animation (slipwmr animate) of the Sec. 4.2 turn (ESC, μ = 0.3, 2 m/s): top view "
+        "and a close-up, wheel velocities with their lateral slip, tyre forces against "
+        "their friction limits μ F_z (bars; the line is the limit)",
+        "the F3 bar reaching the limit line and staying there while the robot circles"),
+}
+
+
+def caption(rel: str) -> FigureInfo:
+    """The caption of a figure file (``rel`` relative to the report folder).
+
+    A file stem without a :data:`CAPTIONS` entry gets a caption that says so.
+    """
+    stem = Path(rel).stem
+    return CAPTIONS.get(stem, FigureInfo(stem, "(no caption: add one to "
+                                               "slipwmr.report.CAPTIONS)"))
 
 
 HOLDS, CORRECTED, FAILS = "holds", "holds only after correction", "fails"
@@ -63,6 +211,9 @@ def _fmt(x: Any, unit: str = "", digits: int = 3) -> str:
     return str(x)
 
 
+# --- claims -------------------------------------------------------------------------------
+
+
 def paper_check_claim(items: list[dict[str, Any]]) -> list[Claim]:
     """Claims about the algebra: one row per section group of the paper check."""
     rows = []
@@ -80,13 +231,17 @@ def paper_check_claim(items: list[dict[str, Any]]) -> list[Claim]:
             section=section,
             result=f"{len(sel) - len(wrong)} of {len(sel)} items hold; differ/inconsistent: {eqs}",
             verdict=HOLDS if not wrong else CORRECTED,
-            evidence="generated/paper_check.json, generated/PAPER_CHECK.md"))
+            evidence="generated/paper_check.json, generated/PAPER_CHECK.md",
+            part="paper check"))
     return rows
 
 
 def regulation_claims(by_law: Mapping[str, Metrics], default_law: str,
                       grid: Metrics | None = None) -> list[Claim]:
     """Sec. 3.1 / 4.1 claims from the regulation metrics of each law.
+
+    Figures are cited where ``reproduce`` writes them: ``regulation/<law>/fig*.png``,
+    ``regulation/fig07b_baseline_comparison.png`` and the default law's animation.
 
     Args:
         by_law: ``metrics.json`` content per law name (must include ``"paper"``).
@@ -98,9 +253,17 @@ def regulation_claims(by_law: Mapping[str, Metrics], default_law: str,
                 and m["final_position_error_m"] <= 0.01
                 and m.get("final_heading_error_rad", 1.0) <= 0.01)
 
+    def figs(name: str, laws: Sequence[str]) -> tuple[str, ...]:
+        return tuple(f"regulation/{law}/{name}" for law in laws if law in by_law)
+
     paper_m = by_law.get("paper", {})
     others = {k: v for k, v in by_law.items() if k != "paper"}
     best = by_law.get(default_law, {})
+    sigma_laws = [k for k in ("paper", "derived", default_law) if k != "baseline"]
+    sigma_laws = list(dict.fromkeys(sigma_laws))
+    pair = list(dict.fromkeys(["paper", default_law]))
+    comparison = "regulation/fig07b_baseline_comparison.png"
+    anim = f"regulation/{default_law}/{ANIM_REGULATION}"
     rows = []
 
     def describe(name: str, m: Metrics) -> str:
@@ -115,21 +278,25 @@ def regulation_claims(by_law: Mapping[str, Metrics], default_law: str,
         result="; ".join(describe(k, v) for k, v in by_law.items()),
         verdict=_verdict(reaches(paper_m), any(reaches(v) for v in others.values())),
         evidence="regulation/<law>/metrics.json: final_position_error_m, "
-                 "final_heading_error_rad; fig03_trajectory.png, fig04_configuration.png"))
+                 "final_heading_error_rad; fig03_trajectory.png, fig04_configuration.png",
+        part="regulation",
+        figures=(*figs("fig03_trajectory.png", sigma_laws), comparison, anim)))
     rows.append(Claim(
         claim="φ decreases monotonically",
         section="4.1 (Fig. 4)",
         result="; ".join(f"{k}: {_fmt(v.get('phi_monotone'))}" for k, v in by_law.items()),
         verdict=_verdict(bool(paper_m.get("phi_monotone")) and reaches(paper_m),
                          bool(best.get("phi_monotone")) and reaches(best)),
-        evidence="metrics.json: phi_monotone; fig04_configuration.png"))
+        evidence="metrics.json: phi_monotone; fig04_configuration.png",
+        part="regulation", figures=figs("fig04_configuration.png", pair)))
     rows.append(Claim(
         claim="The wheel-speed inputs are bounded and converge to zero",
         section="4.1 (Fig. 7)",
         result="; ".join(f"{k}: max |θ̇| {_fmt(v.get('max_wheel_speed_rad_s'), 'rad/s')}"
                          for k, v in by_law.items()),
         verdict=_verdict(reaches(paper_m), reaches(best)),
-        evidence="metrics.json: max_wheel_speed_rad_s; fig07_wheel_speeds.png"))
+        evidence="metrics.json: max_wheel_speed_rad_s; fig07_wheel_speeds.png",
+        part="regulation", figures=figs("fig07_wheel_speeds.png", pair)))
     if "phi_decay_rate_1_s" in best:
         rows.append(Claim(
             claim="φ converges exponentially at rate k1 (Eq. 32)",
@@ -138,7 +305,8 @@ def regulation_claims(by_law: Mapping[str, Metrics], default_law: str,
                    f"vs k1 = {_fmt(best.get('k1'), '1/s')}",
             verdict=_verdict(False, abs(best["phi_decay_rate_1_s"] - best.get("k1", 0))
                              <= 0.05 * best.get("k1", 1)) if not reaches(paper_m) else HOLDS,
-            evidence="metrics.json: phi_decay_rate_1_s"))
+            evidence="metrics.json: phi_decay_rate_1_s",
+            part="regulation", figures=(comparison,)))
     if grid is not None:
         rows.append(Claim(
             claim="(ours) The corrected law reaches the goal from every start of a 4 m x 4 m "
@@ -148,13 +316,13 @@ def regulation_claims(by_law: Mapping[str, Metrics], default_law: str,
                    f"{_fmt(grid['max_final_position_error_m'], 'm')}, "
                    f"{grid['outside_paper_condition']} of them outside y10 w10 >= 0)",
             verdict=HOLDS if grid["reached"] == grid["starts"] else FAILS,
-            evidence="regulation/grid.json"))
+            evidence="regulation/grid.json", part="regulation"))
     return rows
 
 
 def turning_claims(main: Metrics, grid: list[Metrics] | None,
                    speed_law_paper: Metrics | None) -> list[Claim]:
-    """Sec. 3.2 / 4.2 claims from the turning metrics.
+    """Sec. 3.2 / 4.2 claims from the turning metrics (figures in ``turning/``).
 
     Args:
         main: metrics of the Sec. 4.2 scenario with slipwmr's law.
@@ -177,7 +345,11 @@ def turning_claims(main: Metrics, grid: list[Metrics] | None,
                f"{_fmt(lim, 'm')}",
         verdict=_verdict(f3_ok and rad_ok and printed_ok, f3_ok and rad_ok),
         evidence="turning/metrics.json: f3_steady_over_peak, steady_radius_m, radius_limit_m; "
-                 "fig08_trajectory.png, fig10_lateral_force.png"))
+                 "fig08_trajectory.png, fig10_lateral_force.png",
+        part="turning",
+        figures=tuple(f"turning/{f}" for f in (
+            "fig08_trajectory.png", "fig10_lateral_force.png", "fig09_lateral_slip.png",
+            "fig02_traction.png", "fig12_references.png", ANIM_TURNING))))
     obs = main.get("observer_rms_error_N")
     peak = main.get("f3_peak_N")
     obs_ok = obs is not None and peak and obs < 0.02 * peak
@@ -187,7 +359,8 @@ def turning_claims(main: Metrics, grid: list[Metrics] | None,
         result=f"observer RMS error {_fmt(obs, 'N')} "
                f"({_fmt(100 * obs / peak if obs and peak else None)} % of peak)",
         verdict=HOLDS if obs_ok else FAILS,
-        evidence="turning/metrics.json: observer_rms_error_N; fig10_lateral_force.png"))
+        evidence="turning/metrics.json: observer_rms_error_N; fig10_lateral_force.png",
+        part="turning", figures=("turning/fig10_lateral_force.png",)))
     if speed_law_paper is not None:
         rows.append(Claim(
             claim="The sliding-mode speed law (Eq. 66) holds the forward speed",
@@ -197,7 +370,8 @@ def turning_claims(main: Metrics, grid: list[Metrics] | None,
                     + f"; corrected: {_fmt(main.get('speed_rms_error_m_s'), 'm/s')}"),
             verdict=_verdict(printed_ok, main.get("speed_rms_error_m_s", 1e9)
                              < 0.01 * main.get("speed_m_s", 1)),
-            evidence="turning/speed_law_paper/metrics.json; paper_check.json Eq. 66"))
+            evidence="turning/speed_law_paper/metrics.json; paper_check.json Eq. 66",
+            part="turning", figures=("turning/fig11_wheel_torques.png",)))
     if grid:
         ok = [g for g in grid if g.get("meets_bars")]
         rows.append(Claim(
@@ -205,57 +379,265 @@ def turning_claims(main: Metrics, grid: list[Metrics] | None,
             section="beyond the paper",
             result=f"{len(ok)} of {len(grid)} (μ, v) cases meet the bars",
             verdict=HOLDS if len(ok) == len(grid) else FAILS,
-            evidence="turning/grid.json"))
+            evidence="turning/grid.json", part="turning"))
     return rows
 
 
-def _table_md(rows: list[Claim]) -> list[str]:
-    out = ["| claim | section | our result | verdict | evidence |",
-           "| --- | --- | --- | --- | --- |"]
+# --- layout -------------------------------------------------------------------------------
+
+
+@dataclass
+class _Fig:
+    """A figure placed in the report: its number, file and where it is shown."""
+
+    number: int
+    rel: str
+    exists: bool
+    shown_with: list[str] = field(default_factory=list)
+
+    @property
+    def anchor(self) -> str:
+        return f"figure-{self.number}"
+
+
+@dataclass
+class _Layout:
+    """Parts in order, claim numbers, figure numbers: one plan for both renderings."""
+
+    parts: list[tuple[Part, list[tuple[str, Claim]], list[_Fig]]]
+    figs: dict[str, _Fig]
+
+    @staticmethod
+    def plan(out_dir: Path, rows: Sequence[Claim], figures: Sequence[Path],
+             parts: Sequence[Part]) -> _Layout:
+        known = {p.key: p for p in parts}
+        order = [p.key for p in parts]
+        for c in rows:  # a part nobody declared: after the declared ones, before "other"
+            if c.part not in known:
+                known[c.part] = Part(c.part, c.part, "")
+                order.insert(order.index("other") if "other" in order else len(order), c.part)
+        files = [f.relative_to(out_dir).as_posix() for f in figures]
+        cited = {rel for c in rows for rel in c.figures}
+        content = []
+        for key in order:
+            claims = [c for c in rows if c.part == key]
+            # figures no claim cites, placed by their first folder (the part's key)
+            uncited = [rel for rel in files if rel not in cited and _part_of(rel, known) == key]
+            if claims or uncited:
+                content.append((known[key], claims, list(dict.fromkeys(uncited))))
+        figs: dict[str, _Fig] = {}
+
+        def place(rel: str, where: str) -> _Fig:
+            if rel not in figs:
+                figs[rel] = _Fig(len(figs) + 1, rel, (out_dir / rel).is_file())
+            if where not in figs[rel].shown_with:
+                figs[rel].shown_with.append(where)
+            return figs[rel]
+
+        plan = []
+        for i, (part, claims, uncited) in enumerate(content, 1):
+            numbered = []
+            for j, c in enumerate(claims, 1):
+                numbered.append((f"{i}.{j}", c))
+                for rel in c.figures:
+                    place(rel, f"{i}.{j}")
+            plan.append((part, numbered, [place(rel, "") for rel in uncited]))
+        return _Layout(plan, figs)
+
+
+def _part_of(rel: str, parts: Mapping[str, Part]) -> str:
+    first = rel.split("/", 1)[0] if "/" in rel else ""
+    return first if first in parts else "other"
+
+
+def _slug(verdict: str) -> str:
+    return "v-" + re.sub(r"[^a-z]+", "-", verdict.lower()).strip("-")
+
+
+def _caption_text(f: _Fig) -> tuple[str, str, str]:
+    """``(label, title, look-at)`` of a placed figure."""
+    info = caption(f.rel)
+    where = f"the paper's {info.paper_fig}" if info.paper_fig else "ours, not in the paper"
+    run = f.rel.rsplit("/", 1)[0] if "/" in f.rel else "."
+    return f"Figure {f.number}", f"{info.title} ({where}; run: {run}).", info.look_at
+
+
+# --- rendering ----------------------------------------------------------------------------
+
+
+def _markdown(layout: _Layout, rows: Sequence[Claim], errata: list[dict[str, Any]],
+              extra: list[str]) -> str:
+    cid = {id(c): n for _, claims, _ in layout.parts for n, c in claims}
+    md = ["# slipwmr: does the paper hold up?", "",
+          "Every verdict below is computed from the metrics files and the paper check "
+          "(`slipwmr/report.py`); none is typed by hand. Each claim is shown with its "
+          "figures; the index of figures is at the end.", "",
+          "## Verdicts at a glance", "", "| # | claim | section | verdict |",
+          "| --- | --- | --- | --- |"]
     for c in rows:
-        out.append(f"| {c.claim} | {c.section} | {c.result} | **{c.verdict}** | {c.evidence} |")
-    return out
+        n = cid[id(c)]
+        md.append(f"| [{n}](#claim-{n}) | {c.claim} | {c.section} | **{c.verdict}** |")
+
+    def fig_md(f: _Fig, first: bool) -> list[str]:
+        label, title, look = _caption_text(f)
+        if not f.exists:
+            return [f"*{label} ({f.rel}) was not written by this run.*", ""]
+        anchor = [f'<a id="{f.anchor}"></a>'] if first else []
+        return [*anchor, f"![{label}: {Path(f.rel).stem}]({f.rel})", "",
+                f"*{label}. {title} Look at: {look}.*", ""]
+
+    shown: set[str] = set()
+    for i, (part, claims, uncited) in enumerate(layout.parts, 1):
+        md += ["", f"## {i}. {part.title}", ""]
+        if part.intro:
+            md += [part.intro, ""]
+        for n, c in claims:
+            md += [f'<a id="claim-{n}"></a>', "", f"### {n} {c.claim}", "",
+                   f"- **verdict: {c.verdict}**", f"- paper: {c.section}",
+                   f"- our result: {c.result}", f"- evidence: {c.evidence}", ""]
+            for rel in c.figures:
+                md += fig_md(layout.figs[rel], rel not in shown)
+                shown.add(rel)
+        if uncited:
+            md += ["### Further figures of this part", ""]
+            for f in uncited:
+                md += fig_md(f, True)
+                shown.add(f.rel)
+        if part.key == "paper check" and errata:
+            md += ["### Errata found by the paper check", ""]
+            md += [f"- **Eq. {e['eq']}** ({e['quantity']}, {e['verdict']}): {e['consequence']}"
+                   for e in errata]
+    if extra:
+        md += ["", *extra]
+    md += ["", "## Index of figures", "", "| figure | paper | shown with | file |",
+           "| --- | --- | --- | --- |"]
+    for f in layout.figs.values():
+        info = caption(f.rel)
+        where = ", ".join(f"claim {w}" for w in f.shown_with if w) or "further figures"
+        md.append(f"| [Figure {f.number}](#{f.anchor}) {info.title.split(':')[0]} | "
+                  f"{info.paper_fig or 'ours'} | {where} | `{f.rel}` |")
+    return "\n".join(md) + "\n"
+
+
+_CSS = """body{font-family:sans-serif;max-width:1150px;margin:auto;padding:0 1em;color:#222}
+td,th{border:1px solid #ccc;padding:4px;vertical-align:top}table{border-collapse:collapse}
+.claim{border-left:6px solid #999;padding:.2em 1em;margin:1.2em 0;background:#fafafa}
+.claim.v-holds{border-color:#2a2}.claim.v-holds-only-after-correction{border-color:#d90}
+.claim.v-fails{border-color:#c22}.badge{padding:2px 6px;border-radius:4px;font-weight:bold}
+.badge.v-holds{background:#dfd}.badge.v-holds-only-after-correction{background:#ffe3a8}
+.badge.v-fails{background:#fdd}.figs{display:flex;flex-wrap:wrap;gap:12px}
+figure{margin:0;flex:1 1 46%;max-width:48%;background:#fff;border:1px solid #ddd;padding:6px}
+figure.wide{flex-basis:100%;max-width:100%}img{max-width:100%;display:block;margin:auto}
+figcaption{font-size:.85em;color:#333}.muted{color:#777;font-size:.85em}
+dl{display:grid;grid-template-columns:8em 1fr;margin:.3em 0}dt{font-weight:bold}dd{margin:0}"""
+
+
+def _html(layout: _Layout, rows: Sequence[Claim], errata: list[dict[str, Any]],
+          out_dir: Path) -> str:
+    e = html.escape
+    cid = {id(c): n for _, claims, _ in layout.parts for n, c in claims}
+    data: dict[str, str] = {}
+
+    def src(rel: str) -> str:
+        if rel not in data:
+            mime = "image/gif" if rel.lower().endswith(".gif") else "image/png"
+            data[rel] = (f"data:{mime};base64,"
+                         f"{base64.b64encode((out_dir / rel).read_bytes()).decode()}")
+        return data[rel]
+
+    def fig_html(f: _Fig, first: bool) -> str:
+        label, title, look = _caption_text(f)
+        if not f.exists:
+            return f"<p class='muted'>{e(label)} ({e(f.rel)}) was not written by this run.</p>"
+        wide = " class='wide'" if f.rel.lower().endswith(".gif") else ""
+        anchor = f" id='{f.anchor}'" if first else ""
+        return (f"<figure{anchor}{wide}><img alt='{e(label)}: {e(Path(f.rel).stem)}' "
+                f"src='{src(f.rel)}'><figcaption><b>{e(label)}.</b> {e(title)} "
+                f"<b>Look at:</b> {e(look)}.</figcaption></figure>")
+
+    summary = "".join(
+        f"<tr><td><a href='#claim-{cid[id(c)]}'>{cid[id(c)]}</a></td><td>{e(c.claim)}</td>"
+        f"<td>{e(c.section)}</td><td><span class='badge {_slug(c.verdict)}'>{e(c.verdict)}"
+        f"</span></td></tr>" for c in rows)
+    body = [f"<h1>slipwmr: does the paper hold up?</h1><p>Every verdict is computed from "
+            f"the metrics files and the paper check (slipwmr/report.py); none is typed by "
+            f"hand. Each claim is shown with its figures; the <a href='#index'>index of "
+            f"figures</a> is at the end.</p><h2>Verdicts at a glance</h2><table><tr><th>#</th>"
+            f"<th>claim</th><th>section</th><th>verdict</th></tr>{summary}</table>"]
+    shown: set[str] = set()
+    for i, (part, claims, uncited) in enumerate(layout.parts, 1):
+        body.append(f"<h2>{i}. {e(part.title)}</h2>")
+        if part.intro:
+            body.append(f"<p>{e(part.intro)}</p>")
+        for n, c in claims:
+            figs = []
+            for rel in c.figures:
+                figs.append(fig_html(layout.figs[rel], rel not in shown))
+                shown.add(rel)
+            body.append(
+                f"<section class='claim {_slug(c.verdict)}' id='claim-{n}'><h3>{n} "
+                f"{e(c.claim)}</h3><dl><dt>verdict</dt><dd><span class='badge "
+                f"{_slug(c.verdict)}'>{e(c.verdict)}</span></dd><dt>paper</dt>"
+                f"<dd>{e(c.section)}</dd><dt>our result</dt><dd>{e(c.result)}</dd>"
+                f"<dt>evidence</dt><dd>{e(c.evidence)}</dd></dl>"
+                f"<div class='figs'>{''.join(figs)}</div></section>")
+        if uncited:
+            body.append("<h3>Further figures of this part</h3><div class='figs'>"
+                        + "".join(fig_html(f, True) for f in uncited) + "</div>")
+            shown.update(f.rel for f in uncited)
+        if part.key == "paper check" and errata:
+            body.append("<h3>Errata found by the paper check</h3><ul>" + "".join(
+                f"<li><b>Eq. {e(x['eq'])}</b> ({e(x['quantity'])}, {e(x['verdict'])}): "
+                f"{e(x['consequence'])}</li>" for x in errata) + "</ul>")
+    index = "".join(
+        f"<tr><td><a href='#{f.anchor}'>Figure {f.number}</a></td>"
+        f"<td>{e(caption(f.rel).title.split(':')[0])}</td>"
+        f"<td>{e(caption(f.rel).paper_fig or 'ours')}</td><td>"
+        + (", ".join(f"<a href='#claim-{w}'>claim {w}</a>" for w in f.shown_with if w)
+           or "further figures") + f"</td><td><code>{e(f.rel)}</code></td></tr>"
+        for f in layout.figs.values())
+    body.append(f"<h2 id='index'>Index of figures</h2><table><tr><th>figure</th><th>shows</th>"
+                f"<th>paper</th><th>shown with</th><th>file</th></tr>{index}</table>")
+    return (f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>slipwmr report"
+            f"</title><style>{_CSS}</style></head><body>{''.join(body)}</body></html>\n")
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
 
 
 def write(out_dir: Path, rows: list[Claim], figures: list[Path], errata: list[dict[str, Any]],
-          extra_md: Callable[[], list[str]] | None = None) -> tuple[Path, Path]:
-    """Write ``report.md`` and a self-contained ``report.html`` into ``out_dir``."""
-    md = ["# slipwmr: does the paper hold up?", "",
-          "Every verdict below is computed from the metrics files and the paper check "
-          "(`slipwmr/report.py`); none is typed by hand.", "", *_table_md(rows), "",
-          "## Errata found by the paper check", ""]
-    for e in errata:
-        md.append(f"- **Eq. {e['eq']}** ({e['quantity']}, {e['verdict']}): {e['consequence']}")
-    if extra_md is not None:
-        md += ["", *extra_md()]
-    md += ["", "## Figures", ""]
-    md += [f"![{f.stem}]({f.relative_to(out_dir).as_posix()})" for f in figures]
-    md_path = out_dir / "report.md"
-    md_path.write_text("\n".join(md) + "\n")
+          extra_md: Callable[[], list[str]] | None = None,
+          parts: Sequence[Part] | None = None) -> tuple[Path, Path]:
+    """Write ``report.md`` and a self-contained ``report.html`` into ``out_dir``.
 
-    def img(f: Path) -> str:
-        data = base64.b64encode(f.read_bytes()).decode()
-        return (f'<figure><img alt="{html.escape(f.stem)}" src="data:image/png;base64,{data}">'
-                f"<figcaption>{html.escape(f.relative_to(out_dir).as_posix())}</figcaption></figure>")
+    Args:
+        out_dir: the report folder; figure paths are taken relative to it.
+        rows: the claims, in the order of the verdict summary.
+        figures: every figure file of the run (PNG, GIF); those no claim cites are shown
+            under "Further figures" of the part named by their first folder.
+        errata: the paper-check items that do not hold (shown in the paper-check part).
+        extra_md: more Markdown lines, placed before the index of figures.
+        parts: the parts in order (default :data:`PARTS`).
 
-    trs = "".join(
-        f"<tr><td>{html.escape(c.claim)}</td><td>{html.escape(c.section)}</td>"
-        f"<td>{html.escape(c.result)}</td><td class='v-{c.verdict.split()[0]}'><b>"
-        f"{html.escape(c.verdict)}</b></td><td>{html.escape(c.evidence)}</td></tr>" for c in rows)
-    errs = "".join(f"<li><b>Eq. {html.escape(e['eq'])}</b> ({html.escape(e['quantity'])}, "
-                   f"{html.escape(e['verdict'])}): {html.escape(e['consequence'])}</li>"
-                   for e in errata)
-    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>slipwmr report</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}}td,th{{border:1px solid #ccc;
-padding:4px;vertical-align:top}}table{{border-collapse:collapse}}.v-holds{{background:#dfd}}
-.v-fails{{background:#fdd}}img{{max-width:100%}}figure{{display:inline-block;width:48%}}</style>
-</head><body><h1>slipwmr: does the paper hold up?</h1>
-<p>Every verdict is computed from the metrics files and the paper check.</p>
-<table><tr><th>claim</th><th>section</th><th>our result</th><th>verdict</th><th>evidence</th></tr>
-{trs}</table><h2>Errata found by the paper check</h2><ul>{errs}</ul><h2>Figures</h2>
-{''.join(img(f) for f in figures)}</body></html>"""
-    html_path = out_dir / "report.html"
-    html_path.write_text(page)
+    Returns:
+        The two paths. Each file is written whole (temporary file, then ``os.replace``).
+    """
+    out_dir = Path(out_dir)
+    layout = _Layout.plan(out_dir, rows, figures, PARTS if parts is None else parts)
+    md_path, html_path = out_dir / "report.md", out_dir / "report.html"
+    _write_atomic(md_path, _markdown(layout, rows, errata,
+                                     extra_md() if extra_md is not None else []))
+    _write_atomic(html_path, _html(layout, rows, errata, out_dir))
     return md_path, html_path
 
 

@@ -5,7 +5,8 @@ Steps (each timed, shown on stderr as it runs):
 1. the paper check summary, read from ``generated/paper_check.json`` (no SymPy);
 2. the regulation scenario of Sec. 4.1 with each law (``DIR/regulation/``);
 3. the turning scenario of Sec. 4.2 with the references (``DIR/turning/``), Fig. 2;
-4. ``DIR/report.md`` and a self-contained ``DIR/report.html``.
+4. one animation of each scenario (``slipwmr animate``; GIFs in their run folders);
+5. ``DIR/report.md`` and a self-contained ``DIR/report.html``.
 
 Each closed-loop module contributes ``reproduce(out_dir, progress) -> dict``; the
 report's verdicts are computed from what they return and the paper check.
@@ -21,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from slipwmr import report
+from slipwmr import animate, report
 from slipwmr.generated import generated_dir
 
 
@@ -67,7 +68,7 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
     from slipwmr import regulation, turning
 
     out.mkdir(parents=True, exist_ok=True)
-    prog = progress or _Progress(4)
+    prog = progress or _Progress(5)
     prog.start("paper check (generated/paper_check.json)")
     items = json.loads((generated_dir() / "paper_check.json").read_text())
     errata = [i for i in items if i["verdict"] != "holds"]
@@ -78,11 +79,13 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
     reg = regulation.reproduce(out / "regulation", note, grid=full)
     prog.start("turning, Sec. 4.2, with references")
     turn = turning.reproduce(out / "turning", note)
+    prog.start("animations (slipwmr animate), one per scenario")
+    gifs = animate.reproduce(out, reg["default_law"], note)
     prog.start("report")
     rows = [*report.paper_check_claim(items),
             *report.regulation_claims(reg["by_law"], reg["default_law"], reg.get("grid")),
             *report.turning_claims(turn["main"], turn.get("grid"), turn.get("speed_law_paper"))]
-    figures = sorted(out.rglob("fig*.png"))
+    figures = sorted(out.rglob("fig*.png")) + gifs
     md, page = report.write(out, rows, figures, errata)
     (out / "claims.json").write_text(json.dumps([r.__dict__ for r in rows], indent=2) + "\n")
     total = prog.finish()
