@@ -42,6 +42,9 @@ Metrics = Mapping[str, Any]
 
 from slipwmr.animate import ANIM_REGULATION, ANIM_TURNING
 
+#: the files :func:`figure_files` collects
+FIGURE_SUFFIXES = (".png", ".gif")
+
 
 @dataclass(frozen=True)
 class Claim:
@@ -639,6 +642,13 @@ def write(out_dir: Path, rows: list[Claim], figures: list[Path], errata: list[di
                                      extra_md() if extra_md is not None else []))
     _write_atomic(html_path, _html(layout, rows, errata, out_dir))
     return md_path, html_path
+
+
+def figure_files(out_dir: Path) -> list[Path]:
+    """Every figure and animation (``*.png``, ``*.gif``) under ``out_dir``, sorted."""
+    return sorted(p for p in Path(out_dir).rglob("*")
+                  if p.suffix.lower() in FIGURE_SUFFIXES and p.is_file()
+                  and not p.name.startswith("."))
 
 
 def load_json(path: Path) -> Any:

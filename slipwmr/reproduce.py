@@ -80,12 +80,12 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
     prog.start("turning, Sec. 4.2, with references")
     turn = turning.reproduce(out / "turning", note)
     prog.start("animations (slipwmr animate), one per scenario")
-    gifs = animate.reproduce(out, reg["default_law"], note)
+    animate.reproduce(out, reg["default_law"], note)
     prog.start("report")
     rows = [*report.paper_check_claim(items),
             *report.regulation_claims(reg["by_law"], reg["default_law"], reg.get("grid")),
             *report.turning_claims(turn["main"], turn.get("grid"), turn.get("speed_law_paper"))]
-    figures = sorted(out.rglob("fig*.png")) + gifs
+    figures = report.figure_files(out)
     md, page = report.write(out, rows, figures, errata)
     (out / "claims.json").write_text(json.dumps([r.__dict__ for r in rows], indent=2) + "\n")
     total = prog.finish()

@@ -89,6 +89,9 @@ def _layout_case(tmp_path: Path) -> tuple[list[R.Claim], list[Path]]:
 
 def test_layout_places_every_figure_once_in_the_index(tmp_path: Path) -> None:
     rows, figs = _layout_case(tmp_path)
+    (tmp_path / ".hidden.png").write_bytes(b"")  # e.g. a temporary file: not a figure
+    assert R.figure_files(tmp_path) == sorted(figs)
+    (tmp_path / ".hidden.png").unlink()
     errata = [{"eq": "2", "quantity": "sr", "verdict": "differs", "consequence": "sign"}]
     md_path, html_path = R.write(tmp_path, rows, figs, errata)
     md, page = md_path.read_text(), html_path.read_text()
