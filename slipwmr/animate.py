@@ -319,9 +319,9 @@ class _Scene:
         vkey = _nice(vmax / 2)
         self._key(-0.93 * self.half, -0.9 * self.half, vkey * self.sv,
                   f"{vkey:g} {view.units['v1']}", "tab:blue")
-        self.q_f = None
-        self.bars = None
-        self.text = None
+        self.q_f: Any = None
+        self.bars: Any = None
+        self.text: Any = None
         if forces:
             fmax = (max(view.limits.values()) if view.limits else
                     float(max(np.max(np.abs(c[k])) for k in FORCES)))
@@ -377,7 +377,7 @@ class _Scene:
         self.draw(i)
         if not self.blit:
             return
-        canvas = self.fig.canvas
+        canvas: Any = self.fig.canvas
         if self._bg is None:
             canvas.draw()
             self._bg = canvas.copy_from_bbox(self.fig.bbox)
@@ -433,7 +433,7 @@ def _nice(x: float) -> float:
     return float(max(k * e for k in (1, 2, 5) if k * e <= x))
 
 
-def _blit_pillow_writer(fps: float) -> Any:
+def _blit_pillow_writer(fps: int) -> Any:
     """matplotlib's Pillow writer, grabbing the blitted canvas instead of redrawing it.
 
     Every frame is mapped to one shared 128-colour palette (made from four frames
@@ -444,8 +444,11 @@ def _blit_pillow_writer(fps: float) -> Any:
     from PIL import Image
 
     class _BlitPillowWriter(PillowWriter):
+        _frames: list[Any]
+
         def grab_frame(self, **savefig_kwargs: Any) -> None:
-            rgba = np.asarray(self.fig.canvas.buffer_rgba())
+            canvas: Any = self.fig.canvas
+            rgba = np.asarray(canvas.buffer_rgba())
             self._frames.append(Image.fromarray(np.ascontiguousarray(rgba[..., :3])))
 
         def finish(self) -> None:
@@ -459,7 +462,7 @@ def _blit_pillow_writer(fps: float) -> Any:
     return _BlitPillowWriter(fps=fps)
 
 
-def animate(run_dir: str | Path, out: str | Path | None = None, *, fps: float = DEFAULT_FPS,
+def animate(run_dir: str | Path, out: str | Path | None = None, *, fps: int = DEFAULT_FPS,
             frames: int = DEFAULT_FRAMES, dpi: float = DEFAULT_DPI,
             figsize: tuple[float, float] = (8.4, 3.5)) -> Animation:
     """Draw a run's top view into a GIF (or MP4 where ffmpeg exists).
@@ -481,11 +484,11 @@ def animate(run_dir: str | Path, out: str | Path | None = None, *, fps: float = 
         UnsupportedPlatformError: ``.mp4`` asked for and ffmpeg is not on the PATH.
     """
     t0 = time.perf_counter()
-    for name, val, lo in (("fps", fps, 0.0), ("dpi", dpi, 0.0)):
-        if not (isinstance(val, (int, float)) and math.isfinite(val) and val > lo):
-            raise InvalidParameterError(f"{name} = {val!r}: must be a finite number > {lo:g}")
-    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
-        raise InvalidParameterError(f"frames = {frames!r}: must be an integer >= 2")
+    if not (isinstance(dpi, (int, float)) and math.isfinite(dpi) and dpi > 0):
+        raise InvalidParameterError(f"dpi = {dpi!r}: must be a finite number > 0")
+    for name, val, lo in (("fps", fps, 1), ("frames", frames, 2)):
+        if isinstance(val, bool) or not isinstance(val, int) or val < lo:
+            raise InvalidParameterError(f"{name} = {val!r}: must be an integer >= {lo}")
     out = Path(out) if out is not None else Path(run_dir) / "animation.gif"
     suffix = out.suffix.lower()
     if suffix not in (".gif", ".mp4"):
@@ -559,7 +562,7 @@ def add_parser(subparsers: Any) -> None:
                    help="the --out folder of 'slipwmr regulate' or 'slipwmr turn'")
     p.add_argument("--out", type=Path, default=None,
                    help="file to write, .gif or .mp4 (default RUN_DIR/animation.gif)")
-    p.add_argument("--fps", type=float, default=DEFAULT_FPS,
+    p.add_argument("--fps", type=int, default=DEFAULT_FPS,
                    help=f"frames per second ({DEFAULT_FPS})")
     p.add_argument("--frames", type=int, default=DEFAULT_FRAMES,
                    help=f"instants drawn, evenly spaced in time ({DEFAULT_FRAMES})")

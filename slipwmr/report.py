@@ -38,9 +38,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-Metrics = Mapping[str, Any]
-
 from slipwmr.animate import ANIM_REGULATION, ANIM_TURNING
+
+Metrics = Mapping[str, Any]
 
 #: the files :func:`figure_files` collects
 FIGURE_SUFFIXES = (".png", ".gif")

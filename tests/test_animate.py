@@ -160,7 +160,8 @@ def test_bad_run_dir_is_a_typed_error_and_exit_2(runs: dict[str, Path], tmp_path
 
 
 @pytest.mark.parametrize("kw, match", [
-    ({"fps": 0}, "fps"), ({"fps": float("nan")}, "fps"), ({"frames": 1}, "frames"),
+    ({"fps": 0}, "fps"), ({"fps": float("nan")}, "fps"), ({"fps": 2.5}, "fps"),
+    ({"frames": 1}, "frames"), ({"dpi": float("inf")}, "dpi"),
     ({"frames": 2.5}, "frames"), ({"dpi": -1}, "dpi"), ({"out": "x.png"}, ".gif or .mp4"),
 ])
 def test_bad_options(runs: dict[str, Path], tmp_path: Path, kw: dict[str, object],
