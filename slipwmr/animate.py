@@ -16,7 +16,8 @@ frame by frame:
   ``K1y = mu m g`` for the axle, the Magic Formula peaks of Eq. 6 as
   :meth:`slipwmr.turning.TyreParams.p_full` builds them. Regulation runs use the
   design model's linear traction (Eq. 8), which has no friction limit: there the
-  bars show ``|F|`` over the run's largest ``|F|`` and say so.
+  bars show ``|F|`` in newtons on a log axis (four decades below the run's largest
+  force) and say so.
 
 Columns are found by name in the CSV header (``name [unit]``); ``x0, y0, phi,
 eta_dot, v1, v2`` are required, ``F1, F2, F3`` (forces), ``sa, sr1, sr2`` are drawn
@@ -362,12 +363,18 @@ class _Scene:
             self.bx.axvline(1.0, color="k", lw=1)
             self.bx.set_xlim(0, 1.15)
             self.bx.set_title("|F| / friction limit mu F_z", fontsize=7)
+            self.lo = 0.0
         else:
-            self.norm = {k: float(np.max(np.abs(c[k]))) or 1.0 for k in FORCES}
-            self.bx.set_xlim(0, 1.05)
-            self.bx.set_title("|F| / run max (linear traction,\nEq. 8: no friction limit)",
+            # no limit to compare with: |F| in N on a log axis spanning 4 decades
+            self.norm = {k: 1.0 for k in FORCES}
+            hi = float(max(np.max(np.abs(c[k])) for k in FORCES)) or 1.0
+            self.lo = hi * 1e-4
+            self.bx.set_xscale("log")
+            self.bx.set_xlim(self.lo, 1.5 * hi)
+            self.bx.set_title("|F| [N] (linear traction, Eq. 8:\nno friction limit)",
                               fontsize=7)
-        self.bars = self.bx.barh(names, [0, 0, 0], color=["tab:red", "tab:green", "tab:orange"])
+        self.bars = self.bx.barh(names, [0, 0, 0], left=self.lo,
+                                 color=["tab:red", "tab:green", "tab:orange"])
         self.bx.invert_yaxis()
         self.bx.tick_params(labelsize=6)
         self.text = self.fig.text(0.69, 0.05, "", fontsize=6, family="monospace", va="bottom")
@@ -417,7 +424,8 @@ class _Scene:
         fv = np.array([f["F1"] * ex, f["F2"] * ex, f["F3"] * ey])
         self.q_f.set_UVC(fv[:, 0], fv[:, 1])
         for bar, k in zip(self.bars, FORCES, strict=True):
-            bar.set_width(min(abs(f[k]) / self.norm[k], 1.15))
+            bar.set_width(max(min(abs(f[k]) / self.norm[k], 1.15) - self.lo, 0.0)
+                          if self.view.limits else max(abs(f[k]), self.lo) - self.lo)
         lines = [f"v1 {c['v1'][i]:+.3f}  v2 {c['v2'][i]:+.3f} m/s", f"eta_dot {eta:+.4f} m/s",
                  "  ".join(f"{k} {f[k]:+.3g}" for k in FORCES) + " N"]
         if all(k in c for k in SLIPS):

@@ -175,7 +175,7 @@ CAPTIONS: dict[str, FigureInfo] = {
         "Animation (slipwmr animate) of the Sec. 4.1 run with the corrected law: top view "
         "and a close-up that follows the robot, wheel velocities with the lateral slip "
         "part (magnified as the legend says), traction forces of the linear design model "
-        "(Eq. 8, no friction limit: bars relative to the run's largest force)",
+        "(Eq. 8, no friction limit: the bars show |F| on a log axis)",
         "the robot backing and turning onto the goal while the sideways slip stays small"),
     "anim_turning": FigureInfo(
         "Animation (slipwmr animate) of the Sec. 4.2 turn (ESC, μ = 0.3, 2 m/s): top view "
