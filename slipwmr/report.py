@@ -453,6 +453,16 @@ def _part_of(rel: str, parts: Mapping[str, Part]) -> str:
     return first if first in parts else "other"
 
 
+def _cell(text: str) -> str:
+    """Text for a Markdown table cell (``|`` escaped)."""
+    return text.replace("|", "\\|")
+
+
+def _short(title: str) -> str:
+    """A figure title up to its first colon or semicolon (for the index)."""
+    return re.split(r"[:;]", title, maxsplit=1)[0]
+
+
 def _slug(verdict: str) -> str:
     return "v-" + re.sub(r"[^a-z]+", "-", verdict.lower()).strip("-")
 
@@ -479,7 +489,8 @@ def _markdown(layout: _Layout, rows: Sequence[Claim], errata: list[dict[str, Any
           "| --- | --- | --- | --- |"]
     for c in rows:
         n = cid[id(c)]
-        md.append(f"| [{n}](#claim-{n}) | {c.claim} | {c.section} | **{c.verdict}** |")
+        md.append(f"| [{n}](#claim-{n}) | {_cell(c.claim)} | {_cell(c.section)} | "
+                  f"**{c.verdict}** |")
 
     def fig_md(f: _Fig, first: bool) -> list[str]:
         label, title, look = _caption_text(f)
@@ -517,7 +528,7 @@ def _markdown(layout: _Layout, rows: Sequence[Claim], errata: list[dict[str, Any
     for f in layout.figs.values():
         info = caption(f.rel)
         where = ", ".join(f"claim {w}" for w in f.shown_with if w) or "further figures"
-        md.append(f"| [Figure {f.number}](#{f.anchor}) {info.title.split(':')[0]} | "
+        md.append(f"| [Figure {f.number}](#{f.anchor}) {_cell(_short(info.title))} | "
                   f"{info.paper_fig or 'ours'} | {where} | `{f.rel}` |")
     return "\n".join(md) + "\n"
 
@@ -594,7 +605,7 @@ def _html(layout: _Layout, rows: Sequence[Claim], errata: list[dict[str, Any]],
                 f"{e(x['consequence'])}</li>" for x in errata) + "</ul>")
     index = "".join(
         f"<tr><td><a href='#{f.anchor}'>Figure {f.number}</a></td>"
-        f"<td>{e(caption(f.rel).title.split(':')[0])}</td>"
+        f"<td>{e(_short(caption(f.rel).title))}</td>"
         f"<td>{e(caption(f.rel).paper_fig or 'ours')}</td><td>"
         + (", ".join(f"<a href='#claim-{w}'>claim {w}</a>" for w in f.shown_with if w)
            or "further figures") + f"</td><td><code>{e(f.rel)}</code></td></tr>"

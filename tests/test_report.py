@@ -78,7 +78,7 @@ def _layout_case(tmp_path: Path) -> tuple[list[R.Claim], list[Path]]:
     rows = [
         R.Claim("first claim", "3.1", "measured 1", R.HOLDS, "m.json", "regulation",
                 ("regulation/paper/fig03_trajectory.png", "regulation/paper/missing.png")),
-        R.Claim("second claim", "3.2", "measured 2", R.FAILS, "t.json", "turning",
+        R.Claim("second claim, on |F3|", "3.2", "measured 2", R.FAILS, "t.json", "turning",
                 ("turning/fig10_lateral_force.png",)),
         R.Claim("third claim", "3.2", "measured 3", R.CORRECTED, "t.json", "turning",
                 ("turning/fig10_lateral_force.png",)),
@@ -103,6 +103,8 @@ def test_layout_places_every_figure_once_in_the_index(tmp_path: Path) -> None:
     # claim numbers are part.claim; each claim lists its verdict
     for n, c in (("1.1", rows[0]), ("2.1", rows[1]), ("2.2", rows[2]), ("3.1", rows[3])):
         assert f"### {n} {c.claim}" in md and f"id='claim-{n}'" in page
+    # table cells escape "|"
+    assert "| [2.1](#claim-2.1) | second claim, on \\|F3\\| | 3.2 | **fails** |" in md
     # the figure cited by two claims has one number and is drawn beside both
     assert md.count("![Figure 4: fig10_lateral_force](turning/fig10_lateral_force.png)") == 2
     assert page.count("id='figure-4'") == 1
@@ -218,7 +220,7 @@ def test_reproduce_verdicts_are_recomputed_from_the_files(rep: Path) -> None:
     assert [(c["claim"], c["verdict"]) for c in claims] == [(r.claim, r.verdict) for r in rows]
     md = (rep / "report.md").read_text()
     for r in rows:
-        assert f"| {r.claim} | {r.section} | **{r.verdict}** |" in md
+        assert f"| {R._cell(r.claim)} | {R._cell(r.section)} | **{r.verdict}** |" in md
         assert f"- **verdict: {r.verdict}**" in md
     # what the paper's Sec. 4 runs give today (the report must not hide a change)
     verdicts = {c["claim"]: c["verdict"] for c in claims}
