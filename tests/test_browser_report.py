@@ -74,6 +74,7 @@ def _image_check(page: Path, tmp: Path) -> dict[str, object]:
 
 @pytest.fixture(scope="module")
 def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    assert CHROMIUM is not None, "chromium is missing in CI: .ci/run must install it"
     return reproduced(tmp_path_factory) / "report.html"
 
 
