@@ -121,7 +121,8 @@ def test_rerun_without_plots_leaves_no_stale_figures(tmp_path: Path) -> None:
     (out / "note.txt").write_text("stale\n")
     assert cli.main(["regulate", *FAST["regulate"], "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "metrics.json",
-                                                           "trajectory.csv"])
+                                                           "trajectory.csv",
+                                                           "trajectory.meta.json"])
     assert [p.name for p in tmp_path.iterdir()] == ["reg"]  # no temporary folder left
 
 
