@@ -37,6 +37,7 @@ import numpy as np
 import sympy as sp
 
 from derive.spec import FunctionSpec
+from slipwmr.generated import seal
 from derive.to_casadi import heads, translate
 
 MANIFEST = "manifest.json"
@@ -346,6 +347,7 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
         "paper_check": pc_files if ran else None,
         "missing_registry_modules": list(missing_modules),
     }
+    seal(manifest)
     (out_dir / MANIFEST).write_text(json.dumps(manifest, sort_keys=True, indent=2) + "\n")
     return manifest
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
 from collections.abc import Sequence
 
@@ -54,9 +53,9 @@ def _describe(args: argparse.Namespace) -> int:
 
 
 def _paper_check(args: argparse.Namespace) -> int:
-    from slipwmr.generated import generated_dir
+    from slipwmr.generated import paper_check
 
-    items = json.loads((generated_dir() / "paper_check.json").read_text())
+    items = paper_check()
     for it in items:
         if args.all or it["verdict"] != "holds":
             print(f"Eq. {it['eq']:10s} {it['verdict']:12s} {it['quantity']}")

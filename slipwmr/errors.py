@@ -58,3 +58,17 @@ class DivergenceError(SlipwmrError, RuntimeError):
 
 class UnsupportedPlatformError(SlipwmrError, RuntimeError):
     """A feature needs something this platform lacks (e.g. a C compiler for the C bundle)."""
+
+
+class UnknownFunctionError(InvalidParameterError):
+    """A function or equation name that ``generated/`` does not know (the CLI: exit 2).
+
+    Attributes:
+        name: the name asked for.
+        known: the names that exist.
+    """
+
+    def __init__(self, message: str, *, name: str = "", known: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.name = name
+        self.known = known

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from slipwmr import report
-from slipwmr.generated import generated_dir
+from slipwmr.generated import paper_check
 
 
 class _Progress:
@@ -69,7 +69,7 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
     out.mkdir(parents=True, exist_ok=True)
     prog = progress or _Progress(4)
     prog.start("paper check (generated/paper_check.json)")
-    items = json.loads((generated_dir() / "paper_check.json").read_text())
+    items = paper_check()
     errata = [i for i in items if i["verdict"] != "holds"]
     prog.note(f"{len(items)} items: {len(items) - len(errata)} hold, {len(errata)} differ or "
               f"are inconsistent")

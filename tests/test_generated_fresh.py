@@ -22,7 +22,7 @@ from toy_specs import toy_specs
 from derive import emit, registry
 from derive.spec import FunctionSpec, Port
 from slipwmr import generated as gen
-from slipwmr.errors import StaleGeneratedError
+from slipwmr.errors import StaleGeneratedError, UnknownFunctionError
 
 REPO = Path(__file__).resolve().parent.parent
 COMMITTED = REPO / "generated"
@@ -139,6 +139,7 @@ def test_faked_casadi_version_raises_naming_both(toy_dir: Path, tmp_path: Path) 
     d = _copy(toy_dir, tmp_path / "g")
     m = json.loads((d / "manifest.json").read_text())
     m["tools"]["casadi"] = "3.1.4"
+    gen.seal(m)  # as if sealed by a derive run with another casadi
     (d / "manifest.json").write_text(json.dumps(m, indent=2, sort_keys=True))
     with pytest.raises(StaleGeneratedError) as info:
         gen.load("toy_law", d)
@@ -148,7 +149,7 @@ def test_faked_casadi_version_raises_naming_both(toy_dir: Path, tmp_path: Path) 
 
 
 def test_unknown_function_raises(toy_dir: Path) -> None:
-    with pytest.raises(StaleGeneratedError, match="unknown function 'toy_nope'"):
+    with pytest.raises(UnknownFunctionError, match="unknown function 'toy_nope'"):
         gen.load("toy_nope", toy_dir)
 
 
@@ -177,6 +178,7 @@ def test_same_math_other_bytes_is_reported_as_tool_only(toy_dir: Path, tmp_path:
     same_math.save(str(d / "toy_ratio.casadi"))  # x*2/2 is exact in binary floating point
     m = json.loads((d / "manifest.json").read_text())  # as if committed by another tool
     m["functions"]["toy_ratio"]["sha256"] = emit.sha256_file(d / "toy_ratio.casadi")
+    gen.seal(m)
     (d / "manifest.json").write_text(json.dumps(m, indent=2, sort_keys=True))
     assert (d / "toy_ratio.casadi").read_bytes() != (toy_dir / "toy_ratio.casadi").read_bytes()
     findings = emit.compare_dirs(d, toy_dir)
