@@ -204,7 +204,8 @@ def _qualname(fn: object) -> str:
 
 def _port_entry(p: Any, is_input: bool) -> dict[str, Any]:
     d: dict[str, Any] = {"name": p.name, "shape": [len(p.entries), 1],
-                         "labels": list(p.labels), "units": list(p.units)}
+                         "labels": list(p.labels), "units": list(p.units),
+                         "docs": list(p.docs) if p.docs else [""] * len(p.entries)}
     if is_input:
         d["symbols"] = [s.name for s in p.entries]
         d["positive"] = [bool(s.is_positive) for s in p.entries]
@@ -232,8 +233,59 @@ def _patch_c_source(text: str) -> str:
     return note + text
 
 
-def write_c_bundle(functions: Sequence[ca.Function], out_dir: Path) -> None:
-    """Write ``c/slipwmr_generated.c`` and ``.h`` with every function in ``functions``."""
+def _c_comment_lines(text: str) -> str:
+    return text.replace("*/", "* /")
+
+
+def function_comment(name: str, entry: dict[str, Any]) -> str:
+    """Return the C comment documenting function ``name`` from its manifest entry.
+
+    SymForce-style: the derive function's docline, the paper equations, and every
+    input/output entry with its index, label, unit and meaning.
+    """
+    lines = [f"/* {name}: {entry.get('docline', '')}",
+             f" *   paper equations: {', '.join(entry.get('equations', [])) or '-'}",
+             f" *   derived by {entry.get('derive_fn', '?')} (derive/); "
+             f"Do NOT modify by hand: run `make derive`."]
+    if entry.get("notes"):
+        lines.append(f" *   notes: {entry['notes']}")
+    for kind, key in (("input", "inputs"), ("output", "outputs")):
+        for k, p in enumerate(entry.get(key, [])):
+            n = p["shape"][0]
+            lines.append(f" *   {kind} {k} '{p['name']}' ({n} entries; "
+                         f"{'arg' if key == 'inputs' else 'res'}[{k}]):")
+            docs = p.get("docs") or [""] * n
+            for i, (lab, unit, doc) in enumerate(zip(p["labels"], p["units"], docs,
+                                                     strict=True)):
+                lines.append(f" *     [{i}] {lab} [{unit}]: {doc}")
+    return _c_comment_lines("\n".join(lines)) + "\n */\n"
+
+
+def _patch_c_header(text: str, entries: dict[str, dict[str, Any]]) -> str:
+    """Put each function's documentation comment before its declarations."""
+    for name, entry in entries.items():
+        decl = f"int {name}(const casadi_real** arg,"
+        if text.count(decl) != 1:
+            raise EmitError(f"C header: expected one declaration of {name}, found "
+                            f"{text.count(decl)}; casadi's code generator changed")
+        text = text.replace(decl, function_comment(name, entry) + decl)
+    note = ("/* slipwmr_generated.h: written by `make derive` (derive/emit.py) from the SymPy\n"
+            " * derivations in derive/. Do NOT modify by hand. Each function is documented\n"
+            " * below: its paper equations and every input/output entry with unit and\n"
+            " * meaning (Wheel 1 is the right wheel). The closed-loop step API built on\n"
+            " * these functions is in slipwmr_step.h. */\n")
+    return note + text
+
+
+def write_c_bundle(functions: Sequence[ca.Function], out_dir: Path,
+                   entries: dict[str, dict[str, Any]] | None = None) -> None:
+    """Write ``c/slipwmr_generated.c`` and ``.h`` with every function in ``functions``.
+
+    Args:
+        functions: the CasADi functions.
+        out_dir: the generated/ folder being written.
+        entries: manifest entries by name; when given, the header documents each function.
+    """
     cdir = out_dir / C_DIR
     cdir.mkdir(parents=True, exist_ok=True)
     gen = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
@@ -242,6 +294,9 @@ def write_c_bundle(functions: Sequence[ca.Function], out_dir: Path) -> None:
     gen.generate(str(cdir) + "/")
     src = cdir / f"{C_BASENAME}.c"
     src.write_text(_patch_c_source(src.read_text()))
+    if entries is not None:
+        hdr = cdir / f"{C_BASENAME}.h"
+        hdr.write_text(_patch_c_header(hdr.read_text(), entries))
 
 
 def run_paper_check(out_dir: Path) -> bool:
@@ -325,7 +380,7 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
     lap("casadi")
     c_files: dict[str, str] = {}
     if built:
-        write_c_bundle(built, out_dir)
+        write_c_bundle(built, out_dir, funcs)
         for ext in ("c", "h"):
             rel = f"{C_DIR}/{C_BASENAME}.{ext}"
             c_files[rel] = sha256_file(out_dir / rel)

@@ -497,7 +497,8 @@ _FORCE_UNITS = ["N", "N", "N", "1", "1", "1"]
 
 
 def _xdot_units(states: tuple[sp.Symbol, ...]) -> list[str]:
-    table = {"m": "m/s", "1": "1/s", "m/s": "m/s^2", "1/s": "1/s^2"}
+    table = {"m": "m/s", "1": "1/s", "m/s": "m/s^2", "1/s": "1/s^2", "rad": "rad/s",
+             "rad/s": "rad/s^2"}
     return [table[S.unit_of(s_)] for s_ in states]
 
 

@@ -23,18 +23,20 @@ class Port:
         entries: for inputs, the symbols in order; for outputs, the expressions.
         labels: one name per entry (``"x0"``, ``"phi"``, ...), used in results and CSVs.
         units: one unit string per entry.
+        docs: one meaning per entry (empty: none given; :func:`port` always fills it).
     """
 
     name: str
     entries: tuple[sp.Expr, ...]
     labels: tuple[str, ...]
     units: tuple[str, ...]
+    docs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.entries)
-        if len(self.labels) != n or len(self.units) != n:
+        if len(self.labels) != n or len(self.units) != n or len(self.docs) not in (0, n):
             raise ValueError(f"port {self.name}: {n} entries, {len(self.labels)} labels, "
-                             f"{len(self.units)} units")
+                             f"{len(self.units)} units, {len(self.docs)} docs")
 
 
 @dataclass(frozen=True)
@@ -66,22 +68,71 @@ class FunctionSpec:
     domain: tuple[tuple[str, float, float], ...] = ()
 
 
+class MeaningError(ValueError):
+    """An entry has no unit and meaning in ``derive/symbols.py``, or a unit that disagrees."""
+
+
+def meaning(port_name: str, label: str, entry: sp.Basic, unit: str | None) -> tuple[str, str]:
+    """Return ``(unit, meaning)`` of one port entry from ``derive/symbols.py``.
+
+    Looked up, in order: ``LABELS["<port>.<label>"]``; ``LABELS[label]``; the table symbol
+    called ``label``; the entry itself when it is a table symbol; ``<base>_dot`` as the
+    rate of ``<base>`` (a table symbol or ``LABELS`` entry). A given ``unit`` must have the same dimension as the one
+    found; the table's spelling wins (``rad`` rather than ``1``).
+
+    Raises:
+        MeaningError: nothing found, or the dimensions disagree.
+    """
+    from derive import symbols as S
+    from derive import units as U
+
+    table = S.all_symbols()
+    found: tuple[str, str] | None = None
+    if f"{port_name}.{label}" in S.LABELS:
+        found = S.LABELS[f"{port_name}.{label}"]
+    elif label in S.LABELS:
+        found = S.LABELS[label]
+    elif label in table:
+        found = (table[label].unit, table[label].doc)
+    elif isinstance(entry, sp.Symbol) and entry.name in table:
+        found = (table[entry.name].unit, table[entry.name].doc)
+    elif label.endswith("_dot"):
+        base = label[: -len("_dot")]
+        got = S.LABELS.get(base) or ((table[base].unit, table[base].doc) if base in table
+                                     else None)
+        if got is not None:
+            bu = got[0]
+            du = ("rad/s" if bu == "rad" else "N" if bu == "kg*m/s"
+                  else bu[:-1] + "s^2" if bu.endswith("/s") else f"{bu}/s")
+            found = (du, f"rate of: {got[1]}")
+    if found is None or not found[1]:
+        raise MeaningError(f"port {port_name}: entry {label!r} has no meaning in "
+                           f"derive/symbols.py (add it to LABELS or give the symbol a doc)")
+    if unit is not None and U.parse(unit) != U.parse(found[0]):
+        raise MeaningError(f"port {port_name}: entry {label!r} declared [{unit}] but "
+                           f"derive/symbols.py says [{found[0]}]")
+    return found
+
+
 def port(name: str, entries: list[sp.Expr] | sp.MatrixBase,
          labels: list[str] | None = None, units: list[str] | None = None) -> Port:
-    """Build a :class:`Port`; input labels/units default from the symbol table.
+    """Build a :class:`Port`; units and meanings come from ``derive/symbols.py``.
 
     Args:
         name: port name.
         entries: symbols (inputs) or expressions (outputs).
         labels: names per entry; for symbols, defaults to the symbol names.
-        units: unit per entry; for table symbols, defaults to the table's units.
-    """
-    from derive import symbols as S
+        units: unit per entry, checked against the symbol table (see :func:`meaning`);
+            the table's spelling is recorded.
 
+    Raises:
+        MeaningError: an entry has no meaning, or its unit disagrees with the table.
+    """
     ents = tuple(sp.sympify(e) for e in (list(entries) if not isinstance(entries, list)
                                          else entries))
     if labels is None:
         labels = [str(e) for e in ents]
-    if units is None:
-        units = [S.unit_of(e) for e in ents]  # type: ignore[arg-type]
-    return Port(name, ents, tuple(labels), tuple(units))
+    found = [meaning(name, lab, e, None if units is None else units[i])
+             for i, (lab, e) in enumerate(zip(labels, ents, strict=True))]
+    return Port(name, ents, tuple(labels), tuple(u for u, _ in found),
+                tuple(d for _, d in found))

@@ -81,7 +81,7 @@ beta = _sym("beta", "N", r"\beta", "lateral traction slope dF_3/dsa (<0)")
 # --- Magic Formula (Eq. 6): lateral (y) and longitudinal (x) ----------------
 K1y = _sym("K1y", "N", "K_{1}^{y}", "lateral MF peak factor (prop. to mu and load)")
 K2y = _sym("K2y", "1", "K_{2}^{y}", "lateral MF shape factor")
-K3y = _sym("K3y", "1", "K_{3}^{y}", "lateral MF stiffness factor (per rad)")
+K3y = _sym("K3y", "1/rad", "K_{3}^{y}", "lateral MF stiffness factor (per rad)")
 K4y = _sym("K4y", "1", "K_{4}^{y}", "lateral MF curvature factor")
 K1x = _sym("K1x", "N", "K_{1}^{x}", "longitudinal MF peak factor (prop. to mu and load)")
 K2x = _sym("K2x", "1", "K_{2}^{x}", "longitudinal MF shape factor")
@@ -106,44 +106,53 @@ x_c = _sym("x_c", "m", "x_c", "centre of mass x")
 y_c = _sym("y_c", "m", "y_c", "centre of mass y")
 x0 = _sym("x0", "m", "x_0", "axle centre P_o x")
 y0 = _sym("y0", "m", "y_0", "axle centre P_o y")
-phi = _sym("phi", "1", r"\varphi", "heading")
+phi = _sym("phi", "rad", r"\varphi", "heading (yaw), counter-clockwise from world x")
 x_c_dot = _sym("x_c_dot", "m/s", r"\dot x_c", "centre of mass x velocity")
 y_c_dot = _sym("y_c_dot", "m/s", r"\dot y_c", "centre of mass y velocity")
-phi_dot = _sym("phi_dot", "1/s", r"\dot\varphi", "yaw rate (w in Eq. 9)")
-x_c_ddot = _sym("x_c_ddot", "m/s^2", r"\ddot x_c", "")
-y_c_ddot = _sym("y_c_ddot", "m/s^2", r"\ddot y_c", "")
-phi_ddot = _sym("phi_ddot", "1/s^2", r"\ddot\varphi", "")
+phi_dot = _sym("phi_dot", "rad/s", r"\dot\varphi", "yaw rate (w in Eq. 9)")
+x_c_ddot = _sym("x_c_ddot", "m/s^2", r"\ddot x_c", "centre of mass x acceleration")
+y_c_ddot = _sym("y_c_ddot", "m/s^2", r"\ddot y_c", "centre of mass y acceleration")
+phi_ddot = _sym("phi_ddot", "rad/s^2", r"\ddot\varphi", "yaw acceleration")
 
 # --- local velocities (Eqs. 3-5, 11) -----------------------------------------
 eta_dot = _sym("eta_dot", "m/s", r"\dot\eta", "lateral speed of P_o (and of each wheel centre)")
-v1 = _sym("v1", "m/s", "v_1", "longitudinal speed of wheel 1 (right) centre")
-v2 = _sym("v2", "m/s", "v_2", "longitudinal speed of wheel 2 (left) centre")
+v1 = _sym("v1", "m/s", "v_1", "longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)")
+v2 = _sym("v2", "m/s", "v_2", "longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; "
+                                      "Wheel 1 is the right wheel)")
 v = _sym("v", "m/s", "v", "forward speed (v1+v2)/2")
-eta_ddot = _sym("eta_ddot", "m/s^2", r"\ddot\eta", "")
-v1_dot = _sym("v1_dot", "m/s^2", r"\dot v_1", "")
-v2_dot = _sym("v2_dot", "m/s^2", r"\dot v_2", "")
-v_dot = _sym("v_dot", "m/s^2", r"\dot v", "")
+eta_ddot = _sym("eta_ddot", "m/s^2", r"\ddot\eta", "lateral acceleration of P_o in the body frame")
+v1_dot = _sym("v1_dot", "m/s^2", r"\dot v_1", "rate of v1 (Wheel 1 is the right wheel)")
+v2_dot = _sym("v2_dot", "m/s^2", r"\dot v_2", "rate of v2 (wheel 2 is the left wheel; "
+           "Wheel 1 is the right wheel)")
+v_dot = _sym("v_dot", "m/s^2", r"\dot v", "forward acceleration")
 
 # --- wheels (Eq. 1b) ---------------------------------------------------------
-th1_dot = _sym("th1_dot", "1/s", r"\dot\theta_1", "wheel 1 spin rate")
-th2_dot = _sym("th2_dot", "1/s", r"\dot\theta_2", "wheel 2 spin rate")
-th1_ddot = _sym("th1_ddot", "1/s^2", r"\ddot\theta_1", "")
-th2_ddot = _sym("th2_ddot", "1/s^2", r"\ddot\theta_2", "")
-tau1 = _sym("tau1", "N*m", r"\tau_1", "wheel 1 torque")
-tau2 = _sym("tau2", "N*m", r"\tau_2", "wheel 2 torque")
+th1_dot = _sym("th1_dot", "rad/s", r"\dot\theta_1", "wheel 1 spin rate (Wheel 1 is the right wheel)")
+th2_dot = _sym("th2_dot", "rad/s", r"\dot\theta_2",
+               "wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)")
+th1_ddot = _sym("th1_ddot", "rad/s^2", r"\ddot\theta_1",
+                "wheel 1 spin acceleration (Wheel 1 is the right wheel)")
+th2_ddot = _sym("th2_ddot", "rad/s^2", r"\ddot\theta_2",
+                "wheel 2 spin acceleration (wheel 2 is the left wheel; Wheel 1 is the right "
+                "wheel)")
+tau1 = _sym("tau1", "N*m", r"\tau_1", "wheel 1 drive torque (Wheel 1 is the right wheel)")
+tau2 = _sym("tau2", "N*m", r"\tau_2", "wheel 2 drive torque (wheel 2 is the left wheel; "
+             "Wheel 1 is the right wheel)")
 
 # --- forces -----------------------------------------------------------------
-F1 = _sym("F1", "N", "F_1", "longitudinal traction, wheel 1")
-F2 = _sym("F2", "N", "F_2", "longitudinal traction, wheel 2")
+F1 = _sym("F1", "N", "F_1", "longitudinal traction, wheel 1 (Wheel 1 is the right wheel)")
+F2 = _sym("F2", "N", "F_2", "longitudinal traction, wheel 2 (wheel 2 is the left wheel; "
+         "Wheel 1 is the right wheel)")
 F3 = _sym("F3", "N", "F_3", "lateral traction of the axle at P_o")
-sr1 = _sym("sr1", "1", "sr_1", "slip ratio wheel 1")
-sr2 = _sym("sr2", "1", "sr_2", "slip ratio wheel 2")
-sa = _sym("sa", "1", "sa", "slip angle")
+sr1 = _sym("sr1", "1", "sr_1", "slip ratio, wheel 1 (Wheel 1 is the right wheel)")
+sr2 = _sym("sr2", "1", "sr_2",
+           "slip ratio, wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)")
+sa = _sym("sa", "rad", "sa", "slip angle of the axle at P_o")
 
 # --- z-coordinates (Eq. 12) and sigma-process (Eq. 25) ----------------------
 z1 = _sym("z1", "m", "z_1", "lateral coordinate of P_o in the body frame + d*phi")
 z2 = _sym("z2", "m", "z_2", "longitudinal coordinate of P_o in the body frame")
-z3 = _sym("z3", "1", "z_3", "heading")
+z3 = _sym("z3", "rad", "z_3", "heading phi")
 z4 = _sym("z4", "kg*m/s", "z_4", "(M v)_1, lateral momentum")
 z5 = _sym("z5", "kg*m/s", "z_5", "(M v)_2")
 z6 = _sym("z6", "kg*m/s", "z_6", "(M v)_3")
@@ -151,13 +160,13 @@ u1 = _sym("u1", "N", "u_1", "z5_dot (Eq. 17) in Sec. 3.1; F1 - F2 in Sec. 3.2")
 u2 = _sym("u2", "N", "u_2", "z6_dot (Eq. 18) in Sec. 3.1; F1 + F2 in Sec. 3.2")
 nu1 = _sym("nu1", "kg*m/s", r"\nu_1", "reduced-system input z5 + z6 (paper: v1)")
 nu2 = _sym("nu2", "kg*m/s", r"\nu_2", "reduced-system input z5 - z6 (paper: v2)")
-y1 = _sym("y1", "1", "y_1", "sigma-process: z3")
+y1 = _sym("y1", "rad", "y_1", "sigma-process: z3")
 x2 = _sym("x2", "m", "x_2", "sigma-process: z2")
 x3 = _sym("x3", "m", "x_3", "sigma-process: z1/z3")
 x4 = _sym("x4", "kg*m/s", "x_4", "sigma-process: z4/z3")
 w1 = _sym("w1", "kg*m/s", "w_1", "error z5 + z6 - nu1(z)")
 w2 = _sym("w2", "kg*m/s", "w_2", "error z5 - z6 - nu2(z)")
-y10 = _sym("y10", "1", "y_{10}", "y1 at t = 0")
+y10 = _sym("y10", "rad", "y_{10}", "y1 at t = 0")
 w10 = _sym("w10", "kg*m/s", "w_{10}", "w1 at t = 0")
 w20 = _sym("w20", "kg*m/s", "w_{20}", "w2 at t = 0")
 
@@ -189,8 +198,8 @@ N_esc = _sym("N_esc", "m/s^2", "N", "ESC reaching margin (Eq. 59)", positive=Tru
 # --- observer (Sec. 3.2.3) ---------------------------------------------------
 I_r = _sym("I_r", "kg*m^3", "I_r", "the paper's I_r in Eq. 67: equals I*r (see paper check)",
            positive=True)
-zeta = _sym("zeta", "1/s", r"\zeta", "phi_dot + I_w b/I_r (th1_dot - th2_dot) (Eq. 68)")
-zeta_hat = _sym("zeta_hat", "1/s", r"\hat\zeta", "observer state (Eq. 69)")
+zeta = _sym("zeta", "rad/s", r"\zeta", "phi_dot + I_w b/I_r (th1_dot - th2_dot) (Eq. 68)")
+zeta_hat = _sym("zeta_hat", "rad/s", r"\hat\zeta", "observer state: estimate of zeta (Eq. 69)")
 N_obs = _sym("N_obs", "N", "N", "observer switching gain (Eq. 70), > max|F3|", positive=True)
 T_f = _sym("T_f", "s", "T_f", "observer low-pass time constant (Eq. 73)", positive=True)
 V_f = _sym("V_f", "N", r"\hat F_3", "filtered observer output: estimate of F3 (Eq. 73)")
@@ -221,7 +230,7 @@ delta_C = _sym("delta_C", "m/s^2", r"\delta C", "bound of |dC| (Eq. 66)", positi
 F_lim = _sym("F_lim", "N", "F_{lim}", "longitudinal force the tracking law may ask per wheel",
              positive=True)
 s_lap = _sym("s_lap", "1/s", "s", "Laplace variable (Eq. 73)")
-sa_opt = _sym("sa_opt", "1", "sa^*", "slip angle at the lateral peak (reference regulator)")
+sa_opt = _sym("sa_opt", "rad", "sa^*", "slip angle at the lateral peak (reference regulator)")
 k_sa = _sym("k_sa", "1/s", "k_{sa}", "slip-angle regulator rate (reference)", positive=True)
 R_cmd = _sym("R_cmd", "m", "R", "commanded turning radius (pure-rolling reference)",
              positive=True)
@@ -241,3 +250,33 @@ kb_stop = _sym("kb_stop", "m", "e_{stop}", "baseline stop radius: v = w = 0 insi
                positive=True)
 #: baseline gains vector order
 P_BASE_GAINS: tuple[sp.Symbol, ...] = (kb_gamma, kb_k, kb_h, kb_stop)
+
+# --- meanings of output labels that are no table symbol ---------------------------
+#: ``label`` or ``"<port>.<label>"`` (port-specific, wins) -> (unit, meaning); the
+#: manifest, ``slipwmr.describe()`` and the C header take every output's unit and
+#: meaning from here or from the table above (``<symbol>_dot`` is the rate of a symbol).
+LABELS: dict[str, tuple[str, str]] = {
+    "w": ("rad/s", "yaw rate of the pure-rolling unicycle (Eq. 9)"),
+    "F3_hat": ("N", "observer estimate of F3 (filtered observer output, Eq. 73)"),
+    "F3_obs_err": ("N", "observer estimate minus true lateral force F3"),
+    "s_esc": ("N", "ESC sliding variable (Eq. 56)"),
+    "C_bar": ("m/s^2", "nominal speed drift C - dC from the measured phi', eta' (Eq. 65)"),
+    "A_bar": ("m/s^2", "nominal ESC drift A - dA with F3 -> its estimate (Eq. 54)"),
+    "F1_d": ("N", "traction the turning law asks of wheel 1 (Wheel 1 is the right wheel)"),
+    "F2_d": ("N", "traction the turning law asks of wheel 2 (wheel 2 is the left wheel; "
+                  "Wheel 1 is the right wheel)"),
+    "F1_cmd": ("N", "traction the regulation law asks of wheel 1 (Wheel 1 is the right wheel)"),
+    "F2_cmd": ("N", "traction the regulation law asks of wheel 2 (wheel 2 is the left wheel; "
+                    "Wheel 1 is the right wheel)"),
+    "s1": ("N", "s1 = d nu1/dt along Eqs. 13-18 (after Eq. 47)"),
+    "s2": ("N", "s2 = d nu2/dt along Eqs. 13-18 (after Eq. 47)"),
+    "y1w1": ("kg*m/s", "product y1 w1 (sigma-process coupling of w1 into x4)"),
+    "Fx": ("N", "longitudinal Magic Formula force of one wheel (Eq. 6)"),
+    "Fx_D_sr": ("N", "slope dFx/dsr of the longitudinal Magic Formula (Eq. 6)"),
+    "slip.sr": ("1", "slip ratio of one wheel (either wheel)"),
+    "diag_b.e": ("m", "baseline: distance from P_o to the goal"),
+    "diag_b.a": ("rad", "baseline: angle from the heading to the goal direction"),
+    "diag_b.theta": ("rad", "baseline: angle of the goal direction from the goal's x axis"),
+    "diag_b.v_cmd": ("m/s", "baseline forward speed command (Aicardi et al. 1995)"),
+    "diag_b.w_cmd": ("rad/s", "baseline yaw-rate command (Aicardi et al. 1995)"),
+}

@@ -1,6 +1,7 @@
 """Dimensional analysis of SymPy expressions over the symbol table.
 
-A dimension is a vector of exponents of (kg, m, s). :func:`dim` walks an
+A dimension is a vector of exponents of (kg, m, s); ``rad`` is dimensionless
+(angles are written in ``rad`` for the reader, and check as ``1``). :func:`dim` walks an
 expression and raises :class:`DimensionError` where terms of a sum disagree or a
 transcendental function gets a dimensioned argument. The paper check uses it to
 give every derived and every typeset expression a dimensional verdict.
@@ -18,6 +19,7 @@ Dim = tuple[Fraction, Fraction, Fraction]
 ONE: Dim = (Fraction(0), Fraction(0), Fraction(0))
 _BASE: dict[str, Dim] = {
     "1": ONE,
+    "rad": ONE,  # angles carry the unit rad; it is dimensionless
     "kg": (Fraction(1), Fraction(0), Fraction(0)),
     "m": (Fraction(0), Fraction(1), Fraction(0)),
     "s": (Fraction(0), Fraction(0), Fraction(1)),

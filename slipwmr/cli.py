@@ -44,11 +44,15 @@ def _describe(args: argparse.Namespace) -> int:
 
     info = describe(args.name)
     print(f"{info.name}: {info.docline}")
-    print(f"  equations: {', '.join(info.equations)}")
-    for kind, ports in (("in ", info.inputs), ("out", info.outputs)):
+    print(f"  equations: {', '.join(info.equations)} (slipwmr describe --eq N traces one)")
+    print(f"  derived by: {info.derive_fn}")
+    if info.notes:
+        print(f"  notes: {info.notes}")
+    for kind, ports in (("input", info.inputs), ("output", info.outputs)):
         for p in ports:
-            cols = ", ".join(f"{lab} [{u}]" for lab, u in zip(p.labels, p.units, strict=False))
-            print(f"  {kind} {p.name}: {cols}")
+            print(f"  {kind} {p.name} ({p.shape[0]} entries):")
+            for i, (lab, u, doc) in enumerate(zip(p.labels, p.units, p.docs, strict=True)):
+                print(f"    [{i}] {lab} [{u}]: {doc}")
     return 0
 
 
