@@ -83,6 +83,7 @@ class Result:
     numeric_points: int
     note: str
     ok: bool
+    equations: tuple[str, ...] = ()
 
 
 def _as_matrix(e: Any) -> sp.Matrix:
@@ -220,9 +221,10 @@ def check_entry(entry: paper.Typeset) -> Result:
         # differs symbolically by our simplifiers but equal numerically: not a valid verdict
         ok = False
         difference += "  [numerically zero: simplifier too weak]"
-    return Result(entry.eq, entry.quantity, entry.section, verdict, entry.expected,
-                  method if proved else "none (difference is nonzero)", difference, correct,
-                  consequence, dimension, float(num), npts, entry.note, ok)
+    return Result(paper.eq_label(entry.eq), entry.quantity, entry.section, verdict,
+                  entry.expected, method if proved else "none (difference is nonzero)",
+                  difference, correct, consequence, dimension, float(num), npts, entry.note, ok,
+                  paper.expand_eq(entry.eq))
 
 
 def run(out_dir: Path | str, entries: list[paper.Typeset] | None = None) -> list[Result]:
@@ -230,7 +232,8 @@ def run(out_dir: Path | str, entries: list[paper.Typeset] | None = None) -> list
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results = [check_entry(e) for e in (entries if entries is not None else paper.entries())]
-    data = [{k: v for k, v in asdict(r).items()} for r in results]
+    data = [{k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(r).items()}
+            for r in results]
     (out / "paper_check.json").write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
     (out / "PAPER_CHECK.md").write_text(render_markdown(results))
     return results

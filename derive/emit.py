@@ -6,6 +6,7 @@
 * ``<name>.casadi`` per function (``casadi.Function.save``; Function name = file stem),
 * ``c/slipwmr_generated.c`` and ``.h``: one C bundle of all functions,
 * ``paper_check.json`` and ``PAPER_CHECK.md`` from ``derive.check.run`` (when present),
+* ``equations.json``: the equation index (:mod:`derive.equations`),
 * ``manifest.json``: tool versions, the hash of the derive sources, and per function
   the hash of its expressions and of its file, its ports, equations, derive function,
   notes and operation counts,
@@ -62,6 +63,7 @@ derivations in `derive/`:
 - `c/slipwmr_generated.c`, `c/slipwmr_generated.h`: the same functions as one C bundle
   (CasADi code generation; compiles with `gcc -std=c99 -Wall -Wextra -Werror`);
 - `paper_check.json`, `PAPER_CHECK.md`: the paper check (`derive.check`);
+- `equations.json`: the equation index behind `slipwmr describe --eq N` (`derive.equations`);
 - `manifest.json`: tool versions, the sha256 of the derive sources, and per function
   the sha256 of its SymPy expressions and of its file, its inputs and outputs (names,
   shapes, labels, units), the paper equations, the derive function and the first line
@@ -389,6 +391,13 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
     lap("paper_check")
     pc_files = {n: sha256_file(out_dir / n) for n in PAPER_CHECK_FILES
                 if ran and (out_dir / n).exists()}
+    from derive import equations
+
+    pc_path = out_dir / PAPER_CHECK_FILES[0]
+    index = equations.build(specs, funcs, json.loads(pc_path.read_text())
+                            if ran and pc_path.exists() else None)
+    (out_dir / equations.FILE).write_text(json.dumps(index, indent=2, sort_keys=True) + "\n")
+    lap("equation_index")
     (out_dir / README).write_text(_README_TEXT)
     manifest: dict[str, Any] = {
         "format": FORMAT,
@@ -400,6 +409,7 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
         "functions": funcs,
         "c_bundle": c_files,
         "paper_check": pc_files if ran else None,
+        "equations_index": {equations.FILE: sha256_file(out_dir / equations.FILE)},
         "missing_registry_modules": list(missing_modules),
     }
     seal(manifest)
@@ -556,7 +566,8 @@ def compare_dirs(committed: Path, fresh: Path) -> list[Finding]:
             findings.append(Finding(MANIFEST, "manifest", shown))
         recorded = {**{e.get("file", ""): e.get("sha256") for e in
                        ma.get("functions", {}).values() if isinstance(e, dict)},
-                    **(ma.get("c_bundle") or {}), **(ma.get("paper_check") or {})}
+                    **(ma.get("c_bundle") or {}), **(ma.get("paper_check") or {}),
+                    **(ma.get("equations_index") or {})}
         for rel, sha in sorted(recorded.items()):
             if rel in a_files and sha != sha256_file(committed / rel):
                 findings.append(Finding(rel, "edited", "sha256 differs from the committed "

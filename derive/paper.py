@@ -17,6 +17,8 @@ in its own list (``SEC2``, ``SEC31``, ``SEC32``), collected by :func:`entries`.
 
 from __future__ import annotations
 
+import importlib
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeAlias
@@ -27,6 +29,9 @@ from derive import symbols as S
 
 if TYPE_CHECKING:
     from derive import model as model_t
+
+#: the derivation module whose results the Sec. 3.1 entries are held against (by name only)
+_REGULATION = "derive.regulation"
 
 Expr: TypeAlias = sp.Expr | sp.MatrixBase
 
@@ -635,9 +640,7 @@ def _r2_difference() -> sp.Expr:
 
 
 def _eq49_A2t_structure() -> sp.Matrix:
-    from derive import regulation
-
-    r1, r2 = regulation.r12_state()
+    r1, r2 = _reg("r12_state")()
     m, l1, l2 = S.m, S.l1, S.l2
     return sp.Matrix([[0, r1, 0], [r2, r2, 0], [-l1 * m * r2, -l2 * m * r2, r2]])
 
@@ -688,10 +691,15 @@ def _y10w10_printed() -> sp.Expr:
 
 
 def _reg(name: str, *args: object) -> Callable[[], sp.Matrix]:
-    def get() -> sp.Matrix:
-        from derive import regulation
+    """Name the ``derive.regulation`` derivation an entry is held against.
 
-        return getattr(regulation, name)(*args)
+    Data flows one way: ``derive.regulation`` reads the printed forms here (the
+    ``paper`` law), so this module never imports it; it names the counterpart
+    (module and function) and :mod:`importlib` resolves it when a check runs.
+    """
+    def get() -> sp.Matrix:
+        fn = getattr(importlib.import_module(_REGULATION), name)
+        return fn(*args)  # type: ignore[no-any-return]
 
     get.__name__ = name
     return get
@@ -1256,3 +1264,27 @@ ASSUMPTIONS += [
 def entries() -> list[Typeset]:
     """All checked items, in paper order."""
     return [*SEC2, *SEC31, *SEC32]
+
+
+_RANGE_RE = re.compile(r"^(\d+)-(\d+)$")
+
+
+def expand_eq(label: str) -> tuple[str, ...]:
+    """Return the single equation numbers a paper-check label covers.
+
+    ``"46-47"`` -> ``("46", "47")``, ``"13-16"`` -> ``("13", "14", "15", "16")``; other
+    labels (``"1a"``, ``"App.Minv"``, ``"s1"``) stand for themselves. The manifest, the
+    paper check's JSON and the equation index all use these single labels.
+    """
+    m = _RANGE_RE.match(label)
+    if m is None:
+        return (label,)
+    lo, hi = int(m.group(1)), int(m.group(2))
+    if hi <= lo:
+        raise ValueError(f"equation range {label!r} is not increasing")
+    return tuple(str(k) for k in range(lo, hi + 1))
+
+
+def eq_label(label: str) -> str:
+    """The one display style of a paper-check label: single numbers, ``"46, 47"``."""
+    return ", ".join(expand_eq(label))

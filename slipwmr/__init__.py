@@ -2,7 +2,9 @@
 
 The runtime imports casadi and numpy (casadi only when a function is loaded) and
 never sympy. ``functions()`` lists the emitted functions, ``load(name)`` returns a
-verified ``casadi.Function`` and ``describe(name)`` its ports, units and equations.
+verified ``casadi.Function`` and ``describe(name)`` its ports, units, meanings and
+equations; ``find_equation("47")`` traces one paper equation through derive/, the
+paper check, the artifacts, the runtime and the tests.
 """
 
 from slipwmr.errors import (
@@ -31,7 +33,7 @@ __all__ = [
 ]
 
 #: engine names, re-exported lazily: the engine imports casadi; `import slipwmr` stays fast
-_LAZY = {"ClosedLoop": "slipwmr.engine", "simulate": "slipwmr.engine",
+_LAZY = {"find_equation": "slipwmr.equations", "ClosedLoop": "slipwmr.engine", "simulate": "slipwmr.engine",
          "simulate_batch": "slipwmr.engine", "simulate_reference": "slipwmr.engine",
          "SimResult": "slipwmr.results"}
 __all__ += sorted(_LAZY)

@@ -42,6 +42,14 @@ def _functions(args: argparse.Namespace) -> int:
 def _describe(args: argparse.Namespace) -> int:
     from slipwmr.generated import describe
 
+    if args.eq is not None:
+        from slipwmr.equations import find_equation
+
+        print(find_equation(args.eq))
+        return 0
+    if args.name is None:
+        raise InvalidParameterError("describe needs a function NAME or --eq N "
+                                    "(see `slipwmr functions`)")
     info = describe(args.name)
     print(f"{info.name}: {info.docline}")
     print(f"  equations: {', '.join(info.equations)} (slipwmr describe --eq N traces one)")
@@ -78,8 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("functions", help="list the emitted CasADi functions")
     p.set_defaults(func=_functions)
-    p = sub.add_parser("describe", help="ports, units and equations of one function")
-    p.add_argument("name")
+    p = sub.add_parser("describe", help="ports, units and meanings of one function, or "
+                       "--eq N: where paper equation N is derived, checked, emitted, used, tested")
+    p.add_argument("name", nargs="?", help="an emitted function (see `slipwmr functions`)")
+    p.add_argument("--eq", metavar="N", help="trace paper equation N (e.g. 47, 1b, App.Minv)")
     p.set_defaults(func=_describe)
     p = sub.add_parser("paper-check", help="the paper check's verdicts (from generated/)")
     p.add_argument("--all", action="store_true", help="also list the items that hold")
