@@ -4,7 +4,8 @@
 ``make check-generated``: it writes into a folder
 
 * ``<name>.casadi`` per function (``casadi.Function.save``; Function name = file stem),
-* ``c/slipwmr_generated.c`` and ``.h``: one C bundle of all functions,
+* ``c/slipwmr_generated.c`` and ``.h``: one C bundle of all functions, documented,
+* ``c/slipwmr_step.c`` and ``.h``: the closed-loop step API (:mod:`derive.c_step`),
 * ``paper_check.json`` and ``PAPER_CHECK.md`` from ``derive.check.run`` (when present),
 * ``equations.json``: the equation index (:mod:`derive.equations`),
 * ``manifest.json``: tool versions, the hash of the derive sources, and per function
@@ -61,7 +62,10 @@ derivations in `derive/`:
 - `<group>_<quantity>.casadi`: one serialized `casadi.Function` per emitted quantity
   (Function name = file stem, named inputs and outputs);
 - `c/slipwmr_generated.c`, `c/slipwmr_generated.h`: the same functions as one C bundle
-  (CasADi code generation; compiles with `gcc -std=c99 -Wall -Wextra -Werror`);
+  (CasADi code generation; compiles with `gcc -std=c99 -Wall -Wextra -Werror`), the
+  header documenting every function's equations and entries (unit, meaning);
+- `c/slipwmr_step.c`, `c/slipwmr_step.h`: the closed-loop step API of the Sec. 4.2
+  turning loop (fixed memory; `examples/c/` runs it with no Python);
 - `paper_check.json`, `PAPER_CHECK.md`: the paper check (`derive.check`);
 - `equations.json`: the equation index behind `slipwmr describe --eq N` (`derive.equations`);
 - `manifest.json`: tool versions, the sha256 of the derive sources, and per function
@@ -385,6 +389,10 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
         write_c_bundle(built, out_dir, funcs)
         for ext in ("c", "h"):
             rel = f"{C_DIR}/{C_BASENAME}.{ext}"
+            c_files[rel] = sha256_file(out_dir / rel)
+        from derive import c_step
+
+        for rel in c_step.write(out_dir, funcs):
             c_files[rel] = sha256_file(out_dir / rel)
     lap("c_bundle")
     ran = run_paper_check(out_dir) if paper_check else False
