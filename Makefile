@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 
-.PHONY: install install-test reproduce test test-fast derive check-generated check bench clean
+.PHONY: install install-test reproduce test test-fast derive check-generated check bench c-loop clean
 
 $(PYTHON):
 	$(PY) -m venv $(VENV)
@@ -39,7 +39,12 @@ check: $(VENV)/.installed-test
 	$(PYTHON) -m derive check
 
 bench: $(VENV)/.installed-test
-	$(PYTHON) -m slipwmr.bench --json results/bench.json
+	$(PYTHON) -m benchmarks.bench --json results/bench.json
+
+# the Sec. 4.2 turning loop in C on the generated step API (no Python): examples/c
+c-loop:
+	$(MAKE) -C examples/c run
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
+	$(MAKE) -C examples/c clean

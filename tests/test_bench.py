@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from slipwmr import bench
+from benchmarks import bench
 from slipwmr.engine import find_compiler
 
 
@@ -38,6 +38,16 @@ def test_bench_writes_every_case(tmp_path: Path) -> None:
     v = rep["vm_census"]
     assert v["instructions_per_sample"] >= v["libm_calls_per_sample"] + v["arithmetic_per_sample"]
     assert v["libm_calls_per_sample"] > 0 and v["vm_ns_per_instruction"] > 0
+    cs = rep["c_step_api"]  # the C closed loop of examples/c, timed per control step
+    assert cs["ns_per_control_step"] > 0 and cs["samples"] == 10000 and cs["substeps"] == 10
+
+
+def test_bench_is_not_in_the_runtime_package() -> None:
+    import slipwmr
+
+    assert not (Path(slipwmr.__file__).parent / "bench.py").exists()
+    assert Path(bench.__file__).parent.name == "benchmarks"
+    assert "derive" not in bench.__name__ and bench.__name__ == "benchmarks.bench"
 
 
 @pytest.fixture(scope="module")

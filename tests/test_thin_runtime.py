@@ -118,3 +118,47 @@ def test_every_runtime_module_imports_without_sympy() -> None:
     """)
     report = _run(code)
     assert "slipwmr.generated" in report["modules"]  # type: ignore[operator]
+
+
+def test_installed_layout_has_no_derive_or_bench_and_still_answers(tmp_path: Path) -> None:
+    """Issue 12 item 8: what pyproject installs (setuptools build_py: the wheel's layout).
+
+    No top-level ``derive`` or ``benchmarks``, no ``slipwmr/bench.py``; generated/ ships
+    as ``slipwmr/_generated`` with the equation index and the C step API; from there,
+    outside the checkout, ``describe --eq 47`` and ``paper-check`` answer and nothing
+    warns about derive/ (there is none to compare).
+    """
+    build = tmp_path / "site"
+    proc = subprocess.run([sys.executable, "-c", "import setuptools; setuptools.setup()", "-q",
+                           "build_py", "--build-lib", str(build)], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in build.iterdir()) == ["slipwmr"]
+    assert not (build / "slipwmr" / "bench.py").exists()
+    g = build / "slipwmr" / "_generated"
+    for rel in ("manifest.json", "equations.json", "paper_check.json", "c/slipwmr_step.h",
+                "c/slipwmr_step.c", "c/slipwmr_generated.h"):
+        assert (g / rel).is_file(), rel
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "SLIPWMR_GENERATED")}
+    env["PYTHONPATH"] = str(build)
+    run = tmp_path / "elsewhere"
+    run.mkdir()
+    code = BLOCK_SYMPY + textwrap.dedent("""
+        import warnings
+        warnings.simplefilter("error")
+        import slipwmr
+        from slipwmr import cli
+        assert slipwmr.__file__.startswith(sys.argv[1]), slipwmr.__file__
+        rc = cli.main(["describe", "--eq", "47"]) + cli.main(["paper-check"])
+        import importlib.util, os
+        for top in ("derive", "benchmarks"):  # (the test venv may hold another checkout's)
+            spec = importlib.util.find_spec(top)
+            origin = spec and (spec.origin or "".join(spec.submodule_search_locations or ()))
+            assert not (origin or "").startswith(sys.argv[1]), (top, origin)
+        sys.exit(rc)
+    """)
+    proc = subprocess.run([sys.executable, "-c", code, str(build)], cwd=run, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "regulation_control_derived" in proc.stdout and "holds" in proc.stdout
+    assert "tests/ not present" in proc.stdout and "slipwmr/regulation.py:" in proc.stdout

@@ -1,4 +1,6 @@
-"""Benchmark of the closed-loop engine: ``python -m slipwmr.bench [--json FILE]``.
+"""Benchmark of the closed-loop engine: ``python -m benchmarks.bench [--json FILE]``.
+
+Run from the repository root (``make bench``); it lives outside the runtime package.
 
 One scenario of the full slip plant (``model_full_rhs``: Magic Formula traction,
 wheel spin dynamics, torque inputs) is run side by side, interleaved, and the
@@ -16,6 +18,9 @@ the bench keeps no parameter values of its own. Cases:
 * ``batch_1000`` -- 1,000 runs (friction and initial speed varied) on all cores,
   against the baseline extrapolated from 10 of those runs, and the same runs on one
   thread (the parallel speed-up);
+* ``c_step_api`` -- the C closed loop of ``examples/c`` (the generated step API,
+  ``generated/c/slipwmr_step.c``) on the Sec. 4.2 turning run: time per control step,
+  beside the compiled engine's;
 * ``import_slipwmr``, ``compile_first_call``, ``cached_load`` -- reported apart,
   plus a sweep of ``-O0..-O3`` (compile time vs run time) that justifies
   :data:`slipwmr.engine.DEFAULT_CFLAGS`, and a census of the VM's per-sample graph
@@ -414,7 +419,7 @@ _DRIVER = r"""
 /* slipwmr bench: the C floor. The same sampled-data loop as the engine, written by
  * hand: the controller once per sample, its output held, RK4 sub-steps on
  * z = [x; xc] calling the CasADi-generated C functions directly; no recording.
- * Written by slipwmr/bench.py. */
+ * Written by benchmarks/bench.py. */
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
@@ -800,6 +805,8 @@ def run_bench(repeats: int = 7, batch_repeats: int = 2, n_batch: int = 1000,
             np.abs(eng.table() - ref.table()).max())
     except E.NonSmoothError as e:
         report["scenario"]["engine_vs_reference_max_abs"] = f"not run: {e}"
+    eng_ns = (1e9 * med["engine_compiled"] / n) if "turning" in sc.name else None
+    report["c_step_api"] = c_step_api(repeats, eng_ns)
     report["compile_sweep"] = compile_sweep(sc, repeats)
     report["vm_census"] = vm_census(loop, sc, n, med["engine_vm"], c)
     speed = {c_["name"]: c_ for c_ in out_cases}
@@ -815,6 +822,35 @@ def run_bench(repeats: int = 7, batch_repeats: int = 2, n_batch: int = 1000,
         <= 1e-12 * max(1.0, float(np.abs(cfin).max())),
     }
     return report
+
+
+def c_step_api(repeats: int, engine_ns_per_step: float | None = None) -> dict[str, Any]:
+    """Time the C closed loop of ``examples/c`` (step API) per control step.
+
+    Builds ``examples/c`` with its Makefile (``-O2``, like the engine) into a temporary
+    folder and runs ``sec42.params`` (Sec. 4.2: 10 s at 1 kHz, 10 RK4 sub-steps)
+    ``repeats`` times inside the program; reports the best time per control step.
+    """
+    example = REPO / "examples" / "c"
+    with tempfile.TemporaryDirectory() as wd:
+        proc = subprocess.run(["make", "-s", "-C", str(example), f"OUT={wd}"],
+                              capture_output=True, text=True, timeout=600)
+        if proc.returncode != 0:
+            return {"error": f"make -C examples/c failed: {proc.stderr[-500:]}"}
+        run = subprocess.run([str(Path(wd) / "turning_loop"), str(example / "sec42.params"),
+                              str(max(1, repeats))], capture_output=True, text=True,
+                             timeout=600)
+    if run.returncode != 0:
+        return {"error": f"turning_loop failed: {run.stderr[-500:]}"}
+    vals = dict(line.split(maxsplit=1) for line in run.stdout.splitlines())
+    ns = float(vals["ns_per_control_step"])
+    out: dict[str, Any] = {"ns_per_control_step": ns, "samples": int(vals["samples"]),
+                           "substeps": int(vals["substeps"]), "repeats": int(vals["repeats"]),
+                           "params": "examples/c/sec42.params", "cflags": "-std=c99 -O2"}
+    if engine_ns_per_step is not None:
+        out["engine_compiled_ns_per_control_step"] = engine_ns_per_step
+        out["engine_over_c_step_api"] = engine_ns_per_step / ns
+    return out
 
 
 def _print(rep: dict[str, Any]) -> None:
@@ -860,12 +896,20 @@ def _print(rep: dict[str, Any]) -> None:
               f"{100 * bl['simulated_fraction']:.2g} % of the horizon; its time is extrapolated")
     print(f"C floor vs baseline: {1 / cases['c_floor']['ratio_to_baseline']:.3g}x (the "
           "ceiling of any RK4 engine at this step)")
+    cs = rep.get("c_step_api", {})
+    if "ns_per_control_step" in cs:
+        eng = cs.get("engine_compiled_ns_per_control_step")
+        print(f"C step API (examples/c, Sec. 4.2 run, {cs['samples']} samples x "
+              f"{cs['substeps']} RK4): {cs['ns_per_control_step'] / 1e3:.2f} us per control "
+              f"step" + (f"; compiled engine {eng / 1e3:.2f} us" if eng else ""))
+    elif cs:
+        print(f"C step API: {cs.get('error')}")
     print("bars: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in rep["bars"].items()))
 
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry: run the bench, print the table, optionally write JSON."""
-    ap = argparse.ArgumentParser(prog="python -m slipwmr.bench", description=__doc__.split(
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.bench", description=__doc__.split(
         "\n\n")[0])
     ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     ap.add_argument("--repeats", type=int, default=7, help="repeats per case (median)")
