@@ -77,8 +77,8 @@ def meaning(port_name: str, label: str, entry: sp.Basic, unit: str | None) -> tu
 
     Looked up, in order: ``LABELS["<port>.<label>"]``; ``LABELS[label]``; the table symbol
     called ``label``; the entry itself when it is a table symbol; ``<base>_dot`` as the
-    rate of ``<base>`` (a table symbol or ``LABELS`` entry). A given ``unit`` must have the same dimension as the one
-    found; the table's spelling wins (``rad`` rather than ``1``).
+    rate of ``<base>`` (a table symbol or ``LABELS`` entry). A given ``unit`` must have the
+    same dimension as the one found; the table's spelling wins (``rad`` rather than ``1``).
 
     Raises:
         MeaningError: nothing found, or the dimensions disagree.

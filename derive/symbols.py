@@ -116,9 +116,11 @@ phi_ddot = _sym("phi_ddot", "rad/s^2", r"\ddot\varphi", "yaw acceleration")
 
 # --- local velocities (Eqs. 3-5, 11) -----------------------------------------
 eta_dot = _sym("eta_dot", "m/s", r"\dot\eta", "lateral speed of P_o (and of each wheel centre)")
-v1 = _sym("v1", "m/s", "v_1", "longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)")
-v2 = _sym("v2", "m/s", "v_2", "longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; "
-                                      "Wheel 1 is the right wheel)")
+v1 = _sym("v1", "m/s", "v_1",
+          "longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)")
+v2 = _sym("v2", "m/s", "v_2",
+          "longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; "
+          "Wheel 1 is the right wheel)")
 v = _sym("v", "m/s", "v", "forward speed (v1+v2)/2")
 eta_ddot = _sym("eta_ddot", "m/s^2", r"\ddot\eta", "lateral acceleration of P_o in the body frame")
 v1_dot = _sym("v1_dot", "m/s^2", r"\dot v_1", "rate of v1 (Wheel 1 is the right wheel)")
@@ -127,7 +129,8 @@ v2_dot = _sym("v2_dot", "m/s^2", r"\dot v_2", "rate of v2 (wheel 2 is the left w
 v_dot = _sym("v_dot", "m/s^2", r"\dot v", "forward acceleration")
 
 # --- wheels (Eq. 1b) ---------------------------------------------------------
-th1_dot = _sym("th1_dot", "rad/s", r"\dot\theta_1", "wheel 1 spin rate (Wheel 1 is the right wheel)")
+th1_dot = _sym("th1_dot", "rad/s", r"\dot\theta_1",
+               "wheel 1 spin rate (Wheel 1 is the right wheel)")
 th2_dot = _sym("th2_dot", "rad/s", r"\dot\theta_2",
                "wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)")
 th1_ddot = _sym("th1_ddot", "rad/s^2", r"\ddot\theta_1",

@@ -33,9 +33,10 @@ __all__ = [
 ]
 
 #: engine names, re-exported lazily: the engine imports casadi; `import slipwmr` stays fast
-_LAZY = {"find_equation": "slipwmr.equations", "ClosedLoop": "slipwmr.engine", "simulate": "slipwmr.engine",
+_LAZY = {"ClosedLoop": "slipwmr.engine", "simulate": "slipwmr.engine",
          "simulate_batch": "slipwmr.engine", "simulate_reference": "slipwmr.engine",
          "SimResult": "slipwmr.results"}
+_LAZY["find_equation"] = "slipwmr.equations"  # slipwmr.find_equation("47")
 __all__ += sorted(_LAZY)
 
 

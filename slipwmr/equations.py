@@ -6,7 +6,8 @@ The answer joins two sources:
   verified here): where the equation is derived (``derive/<file>.py:<line>``), its
   paper-check items and verdicts, and the emitted functions (artifacts) containing it;
 * a scan, at query time, of the runtime package (``slipwmr/``, present in a checkout and
-  in an installed wheel) for the places that name those artifacts, and, from a checkout,
+  in an installed wheel) for the places that name those artifacts (string constants, and
+  uses of module-level tables of names such as ``CONTROLLERS[controller]``), and, from a checkout,
   of ``tests/`` for the tests named after the equation (``test_eq47_...``) or citing it
   in their docstring. Runtime and tests change with every edit; recording their line
   numbers in generated/ would make it stale for no change of the math.
@@ -159,7 +160,12 @@ def _enclosing(tree: ast.AST) -> dict[int, str]:
 
 @cache
 def _runtime_names() -> tuple[tuple[str, int, str, str, str], ...]:
-    """Every string constant and f-string pattern in ``slipwmr/``: (file, line, fn, kind, s)."""
+    """Names in ``slipwmr/``: (file, line, fn, kind, s).
+
+    Kinds: ``s`` a string constant; ``f`` an f-string pattern (``regulation_control_*``);
+    ``v`` a use of a module-level table of names (``CONTROLLERS[controller]``), ``s`` being
+    ``"<table>:<name>,<name>..."``.
+    """
     out = []
     for path in sorted(_PKG_DIR.rglob("*.py")):
         if "__pycache__" in path.parts or "_generated" in path.parts:
@@ -169,6 +175,20 @@ def _runtime_names() -> tuple[tuple[str, int, str, str, str], ...]:
         except (SyntaxError, UnicodeDecodeError):
             continue
         where = _enclosing(tree)
+        tables: dict[str, list[str]] = {}  # module-level tables of names, e.g. CONTROLLERS
+        for node in tree.body:
+            targets = (node.targets if isinstance(node, ast.Assign) else [node.target]
+                       if isinstance(node, ast.AnnAssign) and node.value is not None else [])
+            strings = [c.value for c in ast.walk(node) if isinstance(c, ast.Constant)
+                       and isinstance(c.value, str) and re.fullmatch(r"[a-z0-9_]+", c.value)]
+            for t in targets:
+                if isinstance(t, ast.Name) and strings:
+                    tables[t.id] = strings
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load) and \
+                    node.id in tables:
+                out.append((_rel(path), node.lineno, where.get(node.lineno, ""), "v",
+                            node.id + ":" + ",".join(tables[node.id])))
         inside_fstring = {id(v) for n in ast.walk(tree) if isinstance(n, ast.JoinedStr)
                           for v in n.values}
         for node in ast.walk(tree):
@@ -191,6 +211,11 @@ def runtime_uses(artifacts: tuple[str, ...]) -> tuple[Site, ...]:
     for file, line, fn, kind, s in _runtime_names():
         if kind == "s" and s in wanted:
             sites.append(Site(file, line, fn, f"names {s}"))
+        elif kind == "v":
+            table, _, names = s.partition(":")
+            hit = sorted(wanted & set(names.split(",")))
+            if hit:
+                sites.append(Site(file, line, fn, f"via {table}: {', '.join(hit)}"))
         elif kind == "f":
             hit = sorted(a for a in wanted if fnmatch.fnmatchcase(a, s))
             if hit:

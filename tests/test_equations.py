@@ -260,3 +260,12 @@ def test_cli_describe_eq_47() -> None:
     bad = subprocess.run([sys.executable, "-m", "slipwmr.cli", "describe", "--eq", "999"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "unknown equation" in bad.stderr
+
+
+def test_runtime_use_through_a_table_of_names_is_found() -> None:
+    """Eq. 59's controller is reached through ``CONTROLLERS[controller]`` in turning.py."""
+    uses = eqx.find_equation("59").runtime_uses
+    via = [s for s in uses if s.note.startswith("via CONTROLLERS")]
+    assert via and all(s.file == "slipwmr/turning.py" for s in via)
+    assert any("from_generated" in (REPO / s.file).read_text().splitlines()[s.line - 1]
+               for s in via)
