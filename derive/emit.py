@@ -4,8 +4,10 @@
 ``make check-generated``: it writes into a folder
 
 * ``<name>.casadi`` per function (``casadi.Function.save``; Function name = file stem),
-* ``c/slipwmr_generated.c`` and ``.h``: one C bundle of all functions,
+* ``c/slipwmr_generated.c`` and ``.h``: one C bundle of all functions, documented,
+* ``c/slipwmr_step.c`` and ``.h``: the closed-loop step API (:mod:`derive.c_step`),
 * ``paper_check.json`` and ``PAPER_CHECK.md`` from ``derive.check.run`` (when present),
+* ``equations.json``: the equation index (:mod:`derive.equations`),
 * ``manifest.json``: tool versions, the hash of the derive sources, and per function
   the hash of its expressions and of its file, its ports, equations, derive function,
   notes and operation counts,
@@ -37,6 +39,7 @@ import numpy as np
 import sympy as sp
 
 from derive.spec import FunctionSpec
+from slipwmr.generated import seal
 from derive.to_casadi import heads, translate
 
 MANIFEST = "manifest.json"
@@ -59,8 +62,12 @@ derivations in `derive/`:
 - `<group>_<quantity>.casadi`: one serialized `casadi.Function` per emitted quantity
   (Function name = file stem, named inputs and outputs);
 - `c/slipwmr_generated.c`, `c/slipwmr_generated.h`: the same functions as one C bundle
-  (CasADi code generation; compiles with `gcc -std=c99 -Wall -Wextra -Werror`);
+  (CasADi code generation; compiles with `gcc -std=c99 -Wall -Wextra -Werror`), the
+  header documenting every function's equations and entries (unit, meaning);
+- `c/slipwmr_step.c`, `c/slipwmr_step.h`: the closed-loop step API of the Sec. 4.2
+  turning loop (fixed memory; `examples/c/` runs it with no Python);
 - `paper_check.json`, `PAPER_CHECK.md`: the paper check (`derive.check`);
+- `equations.json`: the equation index behind `slipwmr describe --eq N` (`derive.equations`);
 - `manifest.json`: tool versions, the sha256 of the derive sources, and per function
   the sha256 of its SymPy expressions and of its file, its inputs and outputs (names,
   shapes, labels, units), the paper equations, the derive function and the first line
@@ -203,7 +210,8 @@ def _qualname(fn: object) -> str:
 
 def _port_entry(p: Any, is_input: bool) -> dict[str, Any]:
     d: dict[str, Any] = {"name": p.name, "shape": [len(p.entries), 1],
-                         "labels": list(p.labels), "units": list(p.units)}
+                         "labels": list(p.labels), "units": list(p.units),
+                         "docs": list(p.docs) if p.docs else [""] * len(p.entries)}
     if is_input:
         d["symbols"] = [s.name for s in p.entries]
         d["positive"] = [bool(s.is_positive) for s in p.entries]
@@ -231,8 +239,59 @@ def _patch_c_source(text: str) -> str:
     return note + text
 
 
-def write_c_bundle(functions: Sequence[ca.Function], out_dir: Path) -> None:
-    """Write ``c/slipwmr_generated.c`` and ``.h`` with every function in ``functions``."""
+def _c_comment_lines(text: str) -> str:
+    return text.replace("*/", "* /")
+
+
+def function_comment(name: str, entry: dict[str, Any]) -> str:
+    """Return the C comment documenting function ``name`` from its manifest entry.
+
+    SymForce-style: the derive function's docline, the paper equations, and every
+    input/output entry with its index, label, unit and meaning.
+    """
+    lines = [f"/* {name}: {entry.get('docline', '')}",
+             f" *   paper equations: {', '.join(entry.get('equations', [])) or '-'}",
+             f" *   derived by {entry.get('derive_fn', '?')} (derive/); "
+             f"Do NOT modify by hand: run `make derive`."]
+    if entry.get("notes"):
+        lines.append(f" *   notes: {entry['notes']}")
+    for kind, key in (("input", "inputs"), ("output", "outputs")):
+        for k, p in enumerate(entry.get(key, [])):
+            n = p["shape"][0]
+            lines.append(f" *   {kind} {k} '{p['name']}' ({n} entries; "
+                         f"{'arg' if key == 'inputs' else 'res'}[{k}]):")
+            docs = p.get("docs") or [""] * n
+            for i, (lab, unit, doc) in enumerate(zip(p["labels"], p["units"], docs,
+                                                     strict=True)):
+                lines.append(f" *     [{i}] {lab} [{unit}]: {doc}")
+    return _c_comment_lines("\n".join(lines)) + "\n */\n"
+
+
+def _patch_c_header(text: str, entries: dict[str, dict[str, Any]]) -> str:
+    """Put each function's documentation comment before its declarations."""
+    for name, entry in entries.items():
+        decl = f"int {name}(const casadi_real** arg,"
+        if text.count(decl) != 1:
+            raise EmitError(f"C header: expected one declaration of {name}, found "
+                            f"{text.count(decl)}; casadi's code generator changed")
+        text = text.replace(decl, function_comment(name, entry) + decl)
+    note = ("/* slipwmr_generated.h: written by `make derive` (derive/emit.py) from the SymPy\n"
+            " * derivations in derive/. Do NOT modify by hand. Each function is documented\n"
+            " * below: its paper equations and every input/output entry with unit and\n"
+            " * meaning (Wheel 1 is the right wheel). The closed-loop step API built on\n"
+            " * these functions is in slipwmr_step.h. */\n")
+    return note + text
+
+
+def write_c_bundle(functions: Sequence[ca.Function], out_dir: Path,
+                   entries: dict[str, dict[str, Any]] | None = None) -> None:
+    """Write ``c/slipwmr_generated.c`` and ``.h`` with every function in ``functions``.
+
+    Args:
+        functions: the CasADi functions.
+        out_dir: the generated/ folder being written.
+        entries: manifest entries by name; when given, the header documents each function.
+    """
     cdir = out_dir / C_DIR
     cdir.mkdir(parents=True, exist_ok=True)
     gen = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
@@ -241,6 +300,9 @@ def write_c_bundle(functions: Sequence[ca.Function], out_dir: Path) -> None:
     gen.generate(str(cdir) + "/")
     src = cdir / f"{C_BASENAME}.c"
     src.write_text(_patch_c_source(src.read_text()))
+    if entries is not None:
+        hdr = cdir / f"{C_BASENAME}.h"
+        hdr.write_text(_patch_c_header(hdr.read_text(), entries))
 
 
 def run_paper_check(out_dir: Path) -> bool:
@@ -324,15 +386,26 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
     lap("casadi")
     c_files: dict[str, str] = {}
     if built:
-        write_c_bundle(built, out_dir)
+        write_c_bundle(built, out_dir, funcs)
         for ext in ("c", "h"):
             rel = f"{C_DIR}/{C_BASENAME}.{ext}"
+            c_files[rel] = sha256_file(out_dir / rel)
+        from derive import c_step
+
+        for rel in c_step.write(out_dir, funcs):
             c_files[rel] = sha256_file(out_dir / rel)
     lap("c_bundle")
     ran = run_paper_check(out_dir) if paper_check else False
     lap("paper_check")
     pc_files = {n: sha256_file(out_dir / n) for n in PAPER_CHECK_FILES
                 if ran and (out_dir / n).exists()}
+    from derive import equations
+
+    pc_path = out_dir / PAPER_CHECK_FILES[0]
+    index = equations.build(specs, funcs, json.loads(pc_path.read_text())
+                            if ran and pc_path.exists() else None)
+    (out_dir / equations.FILE).write_text(json.dumps(index, indent=2, sort_keys=True) + "\n")
+    lap("equation_index")
     (out_dir / README).write_text(_README_TEXT)
     manifest: dict[str, Any] = {
         "format": FORMAT,
@@ -344,8 +417,10 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
         "functions": funcs,
         "c_bundle": c_files,
         "paper_check": pc_files if ran else None,
+        "equations_index": {equations.FILE: sha256_file(out_dir / equations.FILE)},
         "missing_registry_modules": list(missing_modules),
     }
+    seal(manifest)
     (out_dir / MANIFEST).write_text(json.dumps(manifest, sort_keys=True, indent=2) + "\n")
     return manifest
 
@@ -499,7 +574,8 @@ def compare_dirs(committed: Path, fresh: Path) -> list[Finding]:
             findings.append(Finding(MANIFEST, "manifest", shown))
         recorded = {**{e.get("file", ""): e.get("sha256") for e in
                        ma.get("functions", {}).values() if isinstance(e, dict)},
-                    **(ma.get("c_bundle") or {}), **(ma.get("paper_check") or {})}
+                    **(ma.get("c_bundle") or {}), **(ma.get("paper_check") or {}),
+                    **(ma.get("equations_index") or {})}
         for rel, sha in sorted(recorded.items()):
             if rel in a_files and sha != sha256_file(committed / rel):
                 findings.append(Finding(rel, "edited", "sha256 differs from the committed "

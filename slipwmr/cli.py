@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import os
 import signal
 import sys
@@ -59,20 +58,32 @@ def _functions(args: argparse.Namespace) -> int:
 def _describe(args: argparse.Namespace) -> int:
     from slipwmr.generated import describe
 
+    if args.eq is not None:
+        from slipwmr.equations import find_equation
+
+        print(find_equation(args.eq))
+        return 0
+    if args.name is None:
+        raise InvalidParameterError("describe needs a function NAME or --eq N "
+                                    "(see `slipwmr functions`)")
     info = describe(args.name)
     print(f"{info.name}: {info.docline}")
-    print(f"  equations: {', '.join(info.equations)}")
-    for kind, ports in (("in ", info.inputs), ("out", info.outputs)):
+    print(f"  equations: {', '.join(info.equations)} (slipwmr describe --eq N traces one)")
+    print(f"  derived by: {info.derive_fn}")
+    if info.notes:
+        print(f"  notes: {info.notes}")
+    for kind, ports in (("input", info.inputs), ("output", info.outputs)):
         for p in ports:
-            cols = ", ".join(f"{lab} [{u}]" for lab, u in zip(p.labels, p.units, strict=False))
-            print(f"  {kind} {p.name}: {cols}")
+            print(f"  {kind} {p.name} ({p.shape[0]} entries):")
+            for i, (lab, u, doc) in enumerate(zip(p.labels, p.units, p.docs, strict=True)):
+                print(f"    [{i}] {lab} [{u}]: {doc}")
     return 0
 
 
 def _paper_check(args: argparse.Namespace) -> int:
-    from slipwmr.generated import generated_dir
+    from slipwmr.generated import paper_check
 
-    items = json.loads((generated_dir() / "paper_check.json").read_text())
+    items = paper_check()
     for it in items:
         if args.all or it["verdict"] != "holds":
             print(f"Eq. {it['eq']:10s} {it['verdict']:12s} {it['quantity']}")
@@ -94,8 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("functions", help="list the emitted CasADi functions")
     p.set_defaults(func=_functions)
-    p = sub.add_parser("describe", help="ports, units and equations of one function")
-    p.add_argument("name")
+    p = sub.add_parser("describe", help="ports, units and meanings of one function, or "
+                       "--eq N: where paper equation N is derived, checked, emitted, used, tested")
+    p.add_argument("name", nargs="?", help="an emitted function (see `slipwmr functions`)")
+    p.add_argument("--eq", metavar="N", help="trace paper equation N (e.g. 47, 1b, App.Minv)")
     p.set_defaults(func=_describe)
     p = sub.add_parser("paper-check", help="the paper check's verdicts (from generated/)")
     p.add_argument("--all", action="store_true", help="also list the items that hold")

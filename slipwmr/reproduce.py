@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from slipwmr import animate, report
-from slipwmr.generated import generated_dir
+from slipwmr.generated import paper_check
 from slipwmr.outputs import atomic_output_dir, check_output_target
 
 
@@ -82,7 +82,7 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
 
     prog = progress or _Progress(5)
     prog.start("paper check (generated/paper_check.json)")
-    items = json.loads((generated_dir() / "paper_check.json").read_text())
+    items = paper_check()
     errata = [i for i in items if i["verdict"] != "holds"]
     prog.note(f"{len(items)} items: {len(items) - len(errata)} hold, {len(errata)} differ or "
               f"are inconsistent")
