@@ -408,6 +408,265 @@ def quasi_steady_offset(law: str = "derived") -> dict[str, sp.Expr]:
     return out
 
 
+# --- phases of the corrected law (ours): pre-manoeuvre, sigma-process, park ------------------
+#
+# The sigma-process (Eq. 25) divides by z3 = phi. Two consequences, both measured
+# (issue 11): (1) from a small heading the forward-speed demand E nu1 = -(l1 z2 +
+# l2 x3) is huge (x3 = lateral offset / phi) and the run leaves every bound within
+# milliseconds; (2) along a converging run phi = phi0 e^{-k1 t} reaches ~1e-19 by
+# 1000 s and the law, evaluated in double precision, is driven by rounding (w1 sits
+# on a 2^-56 floor from 300 s on) until the robot leaves the goal. The corrected law
+# is therefore run in three phases, all decided in-graph from the state and two
+# latch clocks (see :func:`phased_control`):
+#
+#   pre-manoeuvre (turn in place, regular everywhere) -> sigma-process -> park (hold).
+
+t_sigma = S._sym("t_sigma", "s", r"t_\sigma",
+                 "phase clock: time since the sigma-process phase began (0: not yet)")
+t_park = S._sym("t_park", "s", r"t_{park}", "phase clock: time since the park phase began "
+                "(0: not yet)")
+PHASE_CLOCKS: tuple[sp.Symbol, ...] = (t_sigma, t_park)
+_v = sp.Symbol("v_fwd", positive=True)
+
+
+def hurwitz_speed_bound() -> sp.Expr:
+    """Eq. 38 (ours): the forward speed ``v_H`` below which the (3,3) entry ``c`` of A1 is < 0.
+
+    ``c = k1 + beta (A + bB^2/D) G_gamma`` with ``G_gamma = 1/|v1| + 1/|v2| >= 2/v`` (AM-HM,
+    ``v = (|v1| + |v2|)/2``); ``c = 0`` at ``G_gamma = 2/v`` gives ``v_H = 2 |beta| E / k1``
+    (``= 2 |beta|/(m k1)``, 32 m/s with the Sec. 4.1 values). This is the paper's own
+    "upper bound for the WMR's forward speed" (after Eq. 39) made explicit: below it the
+    Routh-Hurwitz conditions of A1 hold for the Sec. 4.1 gains (``k1 < l1 < l2``).
+    """
+    c = a1_hurwitz()["c"]
+    sol = sp.solve(sp.Eq(c.subs(S.G_gamma, 2 / _v), 0), _v)
+    assert len(sol) == 1, sol
+    return sp.simplify(sol[0])
+
+
+def start_demand_times_z3() -> sp.Expr:
+    """Eqs. 40, 30 (ours): ``z3 E nu1(z)`` of the corrected law, regular on ``z3 = 0``.
+
+    ``E nu1`` is the forward speed ``(v1 + v2)/2 = E (z5 + z6)`` the sigma-process drives
+    the robot to (Eq. 50: ``w1 -> 0``). Multiplied by ``z3`` it is a polynomial in ``z``:
+    ``-(l1 z2 z3 + l2 (z1 + (bB/D) z3))``.
+    """
+    _, _, _, E = _abde()
+    return sp.expand(sp.cancel(E * nu_z("corrected")[0] * S.z3))
+
+
+def start_margin() -> sp.Expr:
+    """Eqs. 38, 40 (ours): ``v_H |z3| - |z3 E nu1(z)|``; the sigma-process may start iff > 0.
+
+    ``> 0`` iff ``z3 != 0`` and the forward-speed demand ``|E nu1(z)|`` of the corrected law
+    is below the Hurwitz speed bound :func:`hurwitz_speed_bound`. Regular everywhere (no
+    division by ``z3``); exactly 0 on ``z3 = 0``, so a zero heading never starts it.
+    Measured (200 s, 112 random starts): every start with demand <= 94 m/s reached the
+    goal, every one with demand >= 124 m/s diverged; the bound (32 m/s) keeps a factor ~3.
+    """
+    return hurwitz_speed_bound() * sp.Abs(S.z3) - sp.Abs(start_demand_times_z3())
+
+
+def park_floor() -> sp.Expr:
+    """Eqs. 33-35 (ours): ``|x2*|`` of the corrected law at rest, ``G_gamma = 2/eps_v``.
+
+    :func:`quasi_steady_offset` ("corrected") at the largest lateral factor the plant has
+    (``1/|v|_eps`` is at most ``1/eps_v`` per wheel): the position error along the heading
+    at which the sigma-process settles as ``phi -> 0`` (3.1 um with the Sec. 4.1 values).
+    Beyond it the sigma-process only shrinks ``phi`` (and ``1/z3`` grows).
+    """
+    x2 = quasi_steady_offset("corrected")["x2"].subs(S.G_gamma, 2 / S.eps_v)
+    return sp.Abs(sp.factor(x2))
+
+
+def park_margin() -> sp.Expr:
+    """Eqs. 33-35 (ours): ``2 |x2*| - (|P_o| + b |phi|)``; park (hold) once it is >= 0.
+
+    ``|P_o| + b |phi|`` bounds the distance of both wheel contact points from where they
+    are with the robot parked at the goal. Under the sigma-process it tends to ``|x2*|``
+    (:func:`park_floor`), so the threshold ``2 |x2*|`` ("within the floor plus one floor")
+    is reached in finite time from every converging start; it is 6.2 um / 2.6e-5 rad with
+    the Sec. 4.1 values, far inside the 1 cm / 0.01 rad bar.
+    """
+    rho = sp.sqrt(S.x0**2 + S.y0**2)
+    return 2 * park_floor() - (rho + S.b * sp.Abs(S.phi))
+
+
+def turn_target() -> sp.Expr:
+    """Pre-manoeuvre target heading (ours): ``pi`` for ``phi >= 0``, ``-pi`` otherwise.
+
+    Turning away from 0 towards the half-turn increases ``|z3|``, and with it ``v_H |z3|``,
+    while ``|z3 E nu1| <= (l1 |z3| + l2) |P_o|``; so the start margin becomes positive
+    before ``|phi| = l2 |P_o|/(v_H - l1 |P_o|)`` whenever that is below pi (the runtime
+    refuses starts for which no heading of the turn has a positive margin).
+    """
+    return sp.Piecewise((sp.pi, S.phi >= 0), (-sp.pi, True))
+
+
+_PHI_T = sp.Symbol("phi_t", real=True)
+
+
+def nu_premanoeuvre() -> sp.Matrix:
+    """Eqs. 30-31 reshaped (ours): turn in place: ``nu1 = 0``, ``nu2 = (k1 (z3 - phi_t) - B z4)/D``.
+
+    With ``w -> 0`` (Eqs. 46-47 with these nu) the forward momentum ``z5 + z6`` is held
+    at 0 and Eq. 15 becomes ``z3' = -k1 (z3 - phi_t) - D w2``: the heading turns towards
+    ``phi_t`` at rate ``k1``, the robot's point ``P_o`` does not drive. No ``1/z3``.
+    ``phi_t`` is piecewise constant (:func:`turn_target`); it is a symbol here.
+    """
+    _, B, D, _ = _abde()
+    return sp.Matrix([sp.S.Zero, (S.k1 * (S.z3 - _PHI_T) - B * S.z4) / D])
+
+
+@cache
+def s_premanoeuvre(lateral: str = "eps") -> sp.Matrix:
+    """s1, s2 of the pre-manoeuvre: ``d nu/dt`` along Eqs. 13-18 (as :func:`s_derived`)."""
+    nu = nu_premanoeuvre()
+    zs = sp.Matrix([S.z1, S.z2, S.z3, S.z4])
+    return (nu.jacobian(zs) * zc.zdot_eq13_16(lateral)).applyfunc(sp.expand)
+
+
+def w_premanoeuvre() -> sp.Matrix:
+    """Eqs. 48-51 for the pre-manoeuvre: ``[z5 + z6, z5 - z6 - nu2_pre(z)]``."""
+    nu = nu_premanoeuvre()
+    return sp.Matrix([S.z5 + S.z6 - nu[0], S.z5 - S.z6 - nu[1]])
+
+
+@cache
+def w_dot_premanoeuvre(lateral: str = "abs") -> sp.Matrix:
+    """Eqs. 50-51 for the pre-manoeuvre: ``[w1', w2']`` along Eqs. 13-18 (``= -K w1, -L w2``)."""
+    u = u_eq46_47(nu_premanoeuvre(), s_premanoeuvre(lateral))
+    zs = sp.Matrix([S.z1, S.z2, S.z3, S.z4, S.z5, S.z6])
+    zfull = sp.Matrix([*zc.zdot_eq13_16(lateral), *u])
+    return (w_premanoeuvre().jacobian(zs) * zfull).applyfunc(
+        lambda e: sp.expand(sp.trigsimp(sp.expand(e))))
+
+
+#: Park-phase speed floor [m/s] (numerics, ours): ``2^-256``; see :func:`park_control`.
+PARK_SPEED_FLOOR = sp.Integer(2) ** -256
+
+
+def _wheel_speeds(u: sp.Matrix, floor: sp.Expr | None = None) -> sp.Matrix:
+    """Eqs. 19-20, 8: ``u`` (derived ``C``) -> forces -> wheel speeds, in the design state.
+
+    With ``floor``, wheel ``i`` is asked for no force (``th_i' = v_i/r``) while
+    ``|v_i| <= floor``.
+    """
+    cv = zc.coriolis_terms()
+    back = dict(zip(S.Z, zc.z_of_state_eq12(), strict=True))
+    u_x = u.subs(back, simultaneous=True)
+    F = sp.Matrix([u_x[0] + cv[0], u_x[1] + cv[1]])
+    if floor is not None:
+        F = sp.Matrix([sp.Piecewise((F[0], sp.Abs(S.v1) > floor), (0, True)),
+                       sp.Piecewise((F[1], sp.Abs(S.v2) > floor), (0, True))])
+    return sp.Matrix([model.wheel_speed_for_force(S.F1, S.v1).subs(S.F1, F[0]),
+                      model.wheel_speed_for_force(S.F2, S.v2).subs(S.F2, F[1])])
+
+
+@cache
+def premanoeuvre_control() -> sp.Matrix:
+    """Eqs. 46-47, 19-20, 8 with :func:`nu_premanoeuvre`: the turn-in-place wheel speeds."""
+    u = u_eq46_47(nu_premanoeuvre(), s_premanoeuvre("eps"))
+    return _wheel_speeds(u).subs(_PHI_T, turn_target())
+
+
+@cache
+def park_control() -> sp.Matrix:
+    """Eqs. 46-47 with ``nu = s = 0`` (ours): the park law, regular everywhere.
+
+    ``u1 + u2 = -lam (z5 + z6)``, ``u1 - u2 = -lam (z5 - z6)`` with ``lam`` =
+    :func:`park_rate`: the wheel momenta decay at ``lam`` (Eqs. 50-51 with ``nu = 0``), the
+    lateral momentum ``z4`` is braked by the lateral traction (Eq. 16, the same rate at
+    rest). It does not read the pose,
+    so nothing in it can grow as ``phi -> 0``; at rest (``eta' = v1 = v2 = 0``) it
+    commands ``th' = 0`` and the plant's right-hand side is exactly 0, for any pose. The
+    robot coasts ``|P_o'|/lam`` at most (``|P_o'| ~ k1 |P_o|`` at the switch). It asks
+    for forces (like Eqs. 46-47 do), so the stiff longitudinal slip rate ``alpha/eps_v`` is
+    cancelled; holding the wheels at ``th' = 0`` would not cancel it (see
+    ``slipwmr.regulation.stiff_rate``).
+
+    Numerics: below :data:`PARK_SPEED_FLOOR` (``2^-256`` m/s) a wheel is asked for no
+    force and coasts. Without it the speeds decay into subnormal doubles, where the
+    commanded force ``F eps_v/alpha`` underflows to 0 and the speeds stick at +-4.9e-324
+    m/s; subnormal arithmetic then made the 2,000 s run 30x slower (measured). At the
+    floor every product of up to four speeds in the plant and the law is still a normal
+    double; the robot's drift is below 1e-77 m/s (1e-60 m in a billion years).
+    """
+    lam = park_rate()
+    u = u_eq46_47(sp.zeros(2, 1), sp.zeros(2, 1)).subs({S.K: lam, S.L: lam})
+    return _wheel_speeds(u, PARK_SPEED_FLOOR)
+
+
+def park_rate() -> sp.Expr:
+    """Eq. 16 (ours): the lateral slip's own braking rate at rest, ``-d z4'/d z4 = 2 |beta| A/eps_v``.
+
+    ``z4' = beta (A z4 - ...) G_gamma`` (Eq. 16) with ``G_gamma = 2/eps_v`` at rest (the
+    plant's ``|v|_eps``). The park law brakes the wheel momenta at this same rate: the
+    integrator is already sized for it (:func:`slipwmr.regulation.auto_substeps`), and
+    the momenta cross the floating-point range to exactly 0 within milliseconds (at
+    ``K = 0.5`` they would spend ~70 s in subnormal numbers, 100x slower arithmetic).
+    """
+    zd4 = zc.zdot_eq13_16("G")[3]
+    rate = -sp.diff(zd4, S.z4).subs({S.z5: 0, S.z6: 0, S.z4: 0}).subs(S.G_gamma, 2 / S.eps_v)
+    return sp.factor(sp.simplify(rate))
+
+
+def _in_state(e: sp.Expr) -> sp.Expr:
+    return e.subs(dict(zip(S.Z, zc.z_of_state_eq12(), strict=True)), simultaneous=True)
+
+
+PHASE_DIAG_LABELS = ["start_margin", "park_margin", "phase"]
+PHASE_DIAG_UNITS = ["m/s", "m", "1"]
+
+
+@cache
+def phased_control() -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+    """The corrected law in phases (ours): ``(th_dot, xc_dot, diag)`` in ``(x, [t_sigma, t_park])``.
+
+    * sigma-process (``regulation_control_corrected``) once :func:`start_margin` > 0 (or
+      ``t_sigma > 0``: latched);
+    * pre-manoeuvre (:func:`premanoeuvre_control`) before that;
+    * park (:func:`park_control`, the momenta braked to 0) once :func:`park_margin` >= 0
+      (or ``t_park > 0``).
+
+    Latches: ``t_sigma' = 1`` while the sigma-process (or park) is on, else 0; ``t_park'``
+    likewise; the clocks never decrease, so a phase once entered is never left (no
+    chattering on a criterion's boundary). Why park keeps the robot parked for ever:
+    the park law brakes the momenta ``z5 +/- z6`` at rates ``K, L`` and the lateral
+    traction brakes ``z4``; the set ``{eta' = v1 = v2 = 0}`` is an exact equilibrium for
+    any pose, the law does not read the pose, and the robot coasts at most ``|P_o'|/lam``
+    (~1e-10 m with ``|P_o'| ~ k1 |P_o|`` at the switch, :func:`park_rate`). Why the handover to the sigma-process never crosses ``z3 = 0``: at the
+    switch the robot turns away from 0 (``z3 z3' > 0``), so Eq. 48's ``-D w20 = z3' + k1
+    z3`` has the sign of ``z3`` and ``y1 = (y10 - c) e^{-k1 t} + c e^{-L t}`` (``c = D
+    w20/(L - k1)``) keeps the sign of ``y10`` for every ``L != k1``.
+
+    ``diag`` is the corrected law's (Eqs. 40-51 quantities; reported as 0 where ``z3 = 0``,
+    where they are undefined) followed by ``start_margin``, ``park_margin`` and ``phase``
+    (0 pre-manoeuvre, 1 sigma-process, 2 park).
+    """
+    th_sig, diag_sig = control_state("corrected")
+    th_pre = premanoeuvre_control()
+    th_park = park_control()
+    m_start = _in_state(start_margin())
+    m_park = park_margin()
+    sig_on = sp.Or(sp.StrictGreaterThan(t_sigma, 0), sp.StrictGreaterThan(m_start, 0))
+    park_on = sp.Or(sp.StrictGreaterThan(t_park, 0), sp.GreaterThan(m_park, 0))
+    th = sp.Matrix([sp.Piecewise((th_park[i], park_on), (th_sig[i], sig_on), (th_pre[i], True))
+                    for i in range(2)])
+    xc_dot = sp.Matrix([sp.Piecewise((sp.S.One, sp.Or(sig_on, park_on)), (sp.S.Zero, True)),
+                        sp.Piecewise((sp.S.One, park_on), (sp.S.Zero, True))])
+    phase = sp.Piecewise((2, park_on), (1, sig_on), (0, True))
+    diag = sp.Matrix([sp.Piecewise((sp.S.Zero, sp.Eq(S.phi, 0)), (d, True)) for d in diag_sig]
+                     + [m_start, m_park, phase])
+    return th, xc_dot, diag
+
+
+def phase_criteria() -> sp.Matrix:
+    """``[start_margin, park_margin, v_H, |x2*|]`` in the design state (for checks and plots)."""
+    return sp.Matrix([_in_state(start_margin()), park_margin(), hurwitz_speed_bound(),
+                      park_floor()])
+
+
 # --- emission --------------------------------------------------------------------------------
 
 
@@ -443,6 +702,24 @@ def emit_specs() -> list[FunctionSpec]:
         "regulation_sigma", (xd, pd), (port("sigma", sig, ["y1", "x2", "x3", "x4"],
                                             ["1", "m", "m", "kg*m/s"]),),
         ("25",), sigma_of_z_eq25, notes="singular on z3 = 0", domain=dom))
+    xcp = port("xc", list(PHASE_CLOCKS))
+    th, xcd, diag = phased_control()
+    specs.append(FunctionSpec(
+        "regulation_control_phased", (xd, xcp, pd, gains),
+        (port("th_dot", th, ["th1_dot", "th2_dot"], ["1/s", "1/s"]),
+         port("xc_dot", xcd, ["t_sigma_dot", "t_park_dot"], ["1", "1"]),
+         port("diag", diag, DIAG_LABELS + PHASE_DIAG_LABELS, DIAG_UNITS + PHASE_DIAG_UNITS)),
+        ("38", "40", "41", "46", "47", "19", "20", "8"), phased_control,
+        notes="ours: corrected law in phases (pre-manoeuvre turn in place / sigma-process / "
+              "park: momenta braked by Eqs. 46-47 with nu = 0), switched in-graph on start_margin > 0 and park_margin >= 0, "
+              "latched by the clocks xc",
+        tags=("regulation", "corrected", "phased"), domain=dom))
+    specs.append(FunctionSpec(
+        "regulation_phase_criteria", (xd, pd, gains),
+        (port("criteria", phase_criteria(), ["start_margin", "park_margin", "v_hurwitz",
+                                             "park_floor"], ["m/s", "m", "m/s", "m"]),),
+        ("38", "40", "33", "34", "35"), phase_criteria,
+        notes="ours: the phase-switch criteria of regulation_control_phased", domain=dom))
     specs.append(_baseline_spec())
     return specs
 

@@ -197,9 +197,28 @@ def setup_from_toml(path: str | Path | None) -> Setup:
 # --- loops ------------------------------------------------------------------------------
 
 
+#: the emitted controller of each law (``corrected`` runs in phases, see the module notes)
+CONTROLLERS: dict[str, str] = {"corrected": "regulation_control_phased",
+                               "derived": "regulation_control_derived",
+                               "paper": "regulation_control_paper",
+                               "baseline": "regulation_baseline"}
+#: the phase numbers recorded in the ``phase`` column of the corrected law
+PHASES: dict[int, str] = {0: "pre-manoeuvre", 1: "sigma-process", 2: "park"}
+
+
 @cache
-def _loop(law: str) -> Any:
-    """The closed loop of ``law`` (continuous-time law inside the plant)."""
+def _loop(law: str, mismatch: bool = False) -> Any:
+    """The closed loop of ``law`` (continuous-time law inside the plant).
+
+    ``corrected`` uses ``regulation_control_phased``: its two phase clocks are the
+    loop's controller state ``xc = [t_sigma, t_park]`` (integrated with the plant; the
+    phase logic is inside the compiled graph).
+
+    Args:
+        law: one of :data:`ALL_LAWS`.
+        mismatch: the controller reads its own parameter vector, input ``p_model``,
+            while the plant reads ``p`` (model mismatch); default: both read ``p``.
+    """
     import casadi as ca
 
     from slipwmr import generated as gen
@@ -211,43 +230,70 @@ def _loop(law: str) -> Any:
     x = ca.SX.sym("x", rhs.numel_in(0))
     u = ca.SX.sym("u", 2)
     p = ca.SX.sym("p", rhs.numel_in(2))
-    if law == "baseline":
-        ctl = gen.load("regulation_baseline")
-        g = ca.SX.sym("gains_b", ctl.numel_in(2))
-        gname, dname = "gains_b", "diag_b"
-        dinfo = gen.describe("regulation_baseline")
+    pm = ca.SX.sym("p_model", rhs.numel_in(2)) if mismatch else p
+    name = CONTROLLERS[law]
+    ctl = gen.load(name)
+    dinfo = gen.describe(name)
+    gname, dname = ("gains_b", "diag_b") if law == "baseline" else ("gains", "diag")
+    g = ca.SX.sym(gname, ctl.numel_in(gname))
+    phased = "xc" in ctl.name_in()
+    xc = ca.SX.sym("xc", ctl.numel_in("xc") if phased else 0)
+    if phased:
+        out = ctl(x=x, xc=xc, p=pm, gains=g)
+        th, diag, xcd = out["th_dot"], out[dname], out["xc_dot"]
     else:
-        ctl = gen.load(f"regulation_control_{law}")
-        g = ca.SX.sym("gains", ctl.numel_in(2))
-        gname, dname = "gains", "diag"
-        dinfo = gen.describe(f"regulation_control_{law}")
-    th, diag = ctl(x, p, g)
-    plant = ca.Function(f"reg_{law}_plant", [x, u, p, g], [rhs(x, th, p)],
-                        ["x", "u", "p", gname], ["xdot"])
-    hold = ca.Function(f"reg_{law}_law", [x, p, g], [th], ["x", "p", gname], ["u"])
-    sig = ca.Function(f"reg_{law}_signals", [x, u, p, g], [diag, forces(x, th, p)],
-                      ["x", "u", "p", gname], [dname, "forces"])
+        th, diag = ctl(x, pm, g)
+    ins = [x, xc] if phased else [x]
+    nin = ["x", "xc"] if phased else ["x"]
+    pin, pnm = ([p, pm], ["p", "p_model"]) if mismatch else ([p], ["p"])
+    plant = ca.Function(f"reg_{law}_plant", [*ins, u, *pin, g], [rhs(x, th, p)],
+                        [*nin, "u", *pnm, gname], ["xdot"])
+    hold = ca.Function(f"reg_{law}_law", [*ins, *pin, g], [th], [*nin, *pnm, gname], ["u"])
+    sig = ca.Function(f"reg_{law}_signals", [*ins, u, *pin, g], [diag, forces(x, th, p)],
+                      [*nin, "u", *pnm, gname], [dname, "forces"])
+    dyn = (ca.Function(f"reg_{law}_clocks", [x, xc, u, *pin, g], [xcd],
+                       ["x", "xc", "u", *pnm, gname], ["xc_dot"]) if phased else None)
     dport = dinfo.output(dname)
     fport = gen.describe("model_design_forces").output("forces")
-    labels = {"x": info.input("x").labels, "u": info.input("u").labels,
-              "sig": [*dport.labels, *fport.labels],
-              "p": info.input("p").labels, gname: dinfo.input(gname).labels}
-    units = {"x": info.input("x").units, "u": info.input("u").units,
-             "sig": [*dport.units, *fport.units],
-             "p": info.input("p").units, gname: dinfo.input(gname).units}
-    return ClosedLoop(plant, hold, signals=sig, labels=labels, units=units, name=f"reg_{law}")
+    labels: dict[str, Any] = {"x": info.input("x").labels, "u": info.input("u").labels,
+                              "sig": [*dport.labels, *fport.labels],
+                              "p": info.input("p").labels, gname: dinfo.input(gname).labels}
+    units: dict[str, Any] = {"x": info.input("x").units, "u": info.input("u").units,
+                             "sig": [*dport.units, *fport.units],
+                             "p": info.input("p").units, gname: dinfo.input(gname).units}
+    if phased:
+        labels["xc"], units["xc"] = dinfo.input("xc").labels, dinfo.input("xc").units
+    if mismatch:
+        labels["p_model"], units["p_model"] = labels["p"], units["p"]
+    return ClosedLoop(plant, hold, dyn, signals=sig, labels=labels, units=units,
+                      name=f"reg_{law}{'_mm' if mismatch else ''}")
 
 
-def param_vectors(setup: Setup, law: str) -> dict[str, NDArray[np.float64]]:
-    """The ``p`` and gains vectors of ``law``, built by name from the manifest's labels."""
+def param_vectors(setup: Setup, law: str, model: Setup | None = None
+                  ) -> dict[str, NDArray[np.float64]]:
+    """The ``p`` and gains vectors of ``law``, built by name from the manifest's labels.
+
+    Args:
+        setup: the plant's (and, without ``model``, the controller's) parameters.
+        law: one of :data:`ALL_LAWS`.
+        model: if given, the controller's own robot/traction parameters: the result
+            then also holds ``p_model`` (for ``_loop(law, mismatch=True)``); the gains
+            are always ``setup``'s.
+    """
     from slipwmr import generated as gen
 
-    p = vector(gen.describe("model_design_rhs").input("p").labels, setup.robot, setup.traction)
+    labels = gen.describe("model_design_rhs").input("p").labels
+    p = vector(labels, setup.robot, setup.traction)
+    out: dict[str, NDArray[np.float64]] = {"p": p}
+    if model is not None:
+        out["p_model"] = vector(labels, model.robot, model.traction)
     if law == "baseline":
-        return {"p": p, "gains_b": vector(gen.describe("regulation_baseline").input(
-            "gains_b").labels, setup.baseline)}
-    return {"p": p, "gains": vector(gen.describe(f"regulation_control_{law}").input(
-        "gains").labels, setup.gains)}
+        out["gains_b"] = vector(gen.describe("regulation_baseline").input("gains_b").labels,
+                                setup.baseline)
+    else:
+        out["gains"] = vector(gen.describe(CONTROLLERS[law]).input("gains").labels,
+                              setup.gains)
+    return out
 
 
 def start_diagnostics(setup: Setup, start: Start, law: str = DEFAULT_LAW
@@ -269,24 +315,77 @@ def start_diagnostics(setup: Setup, start: Start, law: str = DEFAULT_LAW
             "y10_w10": float(diag[labels.index("y1w1")])}
 
 
+def start_criteria(setup: Setup, state: NDArray[np.float64], law: str = DEFAULT_LAW
+                   ) -> dict[str, float]:
+    """The emitted phase criteria (``regulation_phase_criteria``) at ``state``.
+
+    Returns:
+        ``{"start_margin", "park_margin", "v_hurwitz", "park_floor"}``: the sigma-process
+        may start where ``start_margin > 0``; the robot parks where ``park_margin >= 0``.
+    """
+    from slipwmr import generated as gen
+
+    name = "regulation_phase_criteria"
+    labels = list(gen.describe(name).output("criteria").labels)
+    pv = param_vectors(setup, law)
+    vals = np.asarray(gen.load(name)(state, pv["p"], pv["gains"])).ravel()
+    return {k: float(v) for k, v in zip(labels, vals, strict=True)}
+
+
+#: headings sampled along the pre-manoeuvre's turn when checking that it can end
+TURN_SAMPLES = 256
+
+
+def premanoeuvre_reachable(setup: Setup, start: Start) -> bool:
+    """Whether some heading of the pre-manoeuvre's turn (``phi0`` -> ``+-pi``) has a
+    positive start margin (the turn in place keeps ``P_o``; the margin is evaluated by the
+    emitted criterion at :data:`TURN_SAMPLES` headings of the turn, ends included)."""
+    xs = start.state()
+    target = math.pi if xs[2] >= 0 else -math.pi
+    for ph in np.linspace(xs[2], target, TURN_SAMPLES):
+        st = xs.copy()
+        st[2] = ph
+        if start_criteria(setup, st)["start_margin"] > 0:
+            return True
+    return False
+
+
 def check_start(setup: Setup, start: Start, law: str, require_condition: bool = False
                 ) -> None:
-    """Refuse starts outside what the sigma-process law covers.
+    """Refuse starts outside what the law covers.
+
+    ``corrected`` (phased): every heading is accepted, ``phi0 = 0`` included (the
+    pre-manoeuvre turns the robot in place until the sigma-process can start); refused
+    are only starts from which no heading of that turn gives a positive start margin
+    (the sigma-process's forward-speed demand stays above the Hurwitz speed bound
+    ``v_H = 2 |beta|/(m k1)`` at every heading: ``|P_o|`` beyond ~ ``v_H/(l1 + l2/pi)``,
+    19.5 m with the Sec. 4.1 values). ``derived``, ``paper``: ``phi0 = 0`` is refused.
 
     Raises:
-        SingularStateError: ``phi0 = 0`` (``z3 = 0``, Eq. 25 undefined), or, with
-            ``require_condition``, ``y10 w10 < 0`` (the paper's condition after Eq. 51).
+        SingularStateError: as above, or, with ``require_condition``, ``y10 w10 < 0`` (the
+            paper's condition after Eq. 51, evaluated at the start).
     """
     if law == "baseline":
         return
     xs = start.state()
-    if abs(xs[2]) < 1e-9:
+    if law == "corrected":
+        c = start_criteria(setup, xs)
+        if c["start_margin"] <= 0 and c["park_margin"] < 0 and not premanoeuvre_reachable(
+                setup, start):
+            raise SingularStateError(
+                f"start ({start.x0}, {start.y0}, {start.phi0}): at no heading of the turn in "
+                f"place towards {'+' if xs[2] >= 0 else '-'}pi is the sigma-process's forward-"
+                f"speed demand below the Hurwitz speed bound v_H = {c['v_hurwitz']:.4g} m/s "
+                "(start_margin <= 0): too far from the goal for this law; use --law baseline "
+                "or start closer")
+    elif abs(xs[2]) < 1e-9:
         raise SingularStateError(
             f"phi0 = {start.phi0}: the sigma-process (Eq. 25) divides by z3 = phi, which is 0 "
-            "at the start; turn the robot first (any nonzero heading) or use --law baseline")
+            f"at the start; law {law!r} has no pre-manoeuvre (--law corrected has) or use "
+            "--law baseline")
     if require_condition:
         d = start_diagnostics(setup, start, law)
-        if d["y10_w10"] < 0:
+        if not d["y10_w10"] >= 0:
             raise SingularStateError(
                 f"y10 w10 = {d['y10_w10']:.4g} < 0 at the start: outside the paper's condition "
                 "y10 w10 >= 0 (after Eq. 51); drop --require-condition to run anyway (the "
@@ -330,13 +429,43 @@ def simulate_regulation(law: str = DEFAULT_LAW, start: Start | None = None,
     res = simulate(loop, start.state(), None, pv, sim.t_final, sim.dt, sub, sim.record_every,
                    BOUNDS, on_divergence="truncate")
     if res.divergence is not None and sim.record_every > 1:
-        # keep every step up to the divergence (the rows a user needs to see it happen)
-        t_end = min(sim.t_final, res.divergence.t + sim.dt * sim.record_every)
-        n = max(1, round(t_end / sim.dt))
-        res = simulate(loop, start.state(), None, pv, n * sim.dt, sim.dt, sub, 1, BOUNDS,
-                       on_divergence="truncate")
+        res = _refine_divergence(loop, res, start, pv, sim, sub)
     m = metrics(res, law, setup, start)
     return RegulationRun(law, res, m, setup, start)
+
+
+def _refine_divergence(loop: Any, res: Any, start: Start, pv: Mapping[str, Any],
+                       sim: RegulationSim, sub: int) -> Any:
+    """Resolve a divergence to the step: re-run only the last record interval at every step.
+
+    The re-run starts from the last good recorded row (``[x; xc]``; the laws are
+    time-invariant) and covers one record interval (``record_every`` steps), so its
+    memory is that of ``record_every`` rows whatever the horizon. The returned result is
+    the coarse rows up to the last good one followed by the fine rows after it,
+    truncated before the first bad one.
+    """
+    from slipwmr.engine import simulate
+    from slipwmr.results import SimResult
+
+    if len(res):
+        t0, z0 = float(res.t[-1]), np.concatenate([res.x[-1], res.xc[-1]])
+    else:
+        t0, z0 = 0.0, np.concatenate([start.state(), np.zeros(loop.nxc)])
+    n = sim.record_every
+    fine = simulate(loop, z0[: loop.nx], z0[loop.nx:], pv, n * sim.dt, sim.dt, sub, 1,
+                    BOUNDS, on_divergence="truncate")
+    keep = slice(1 if len(res) else 0, None)  # row 0 repeats the last good coarse row
+    if fine.divergence is None:  # the coarse check saw what the fine one does not: keep it
+        return res
+    div = replace(fine.divergence, t=fine.divergence.t + t0)
+    meta = dict(res.meta, refined_divergence={"from_t_s": t0, "rows": len(fine),
+                                              "record_every": 1})
+    return SimResult(t=np.concatenate([res.t, fine.t[keep] + t0]),
+                     x=np.concatenate([res.x, fine.x[keep]]),
+                     xc=np.concatenate([res.xc, fine.xc[keep]]),
+                     u=np.concatenate([res.u, fine.u[keep]]),
+                     sig=np.concatenate([res.sig, fine.sig[keep]]),
+                     names=res.names, units=res.units, meta=meta, divergence=div)
 
 
 def stiff_rate(setup: Setup, law: str) -> float:
@@ -345,7 +474,9 @@ def stiff_rate(setup: Setup, law: str) -> float:
     Lateral: ``|beta| (2/eps_v) A`` with ``A = (m d^2 + I)/(m I)`` (never cancelled: the
     lateral dynamics are the unactuated ones). Longitudinal: ``alpha/eps_v (m b^2 + I)/(m
     I)``, which the sigma-process laws cancel (they ask for forces) but the baseline's
-    wheel-speed commands do not.
+    wheel-speed commands do not. (The park phase of the phased ``corrected`` law asks
+    for forces too; holding the wheels at ``th' = 0`` instead would brake at this rate
+    and, at one RK4 step per ms, oscillate: the parked robot crept 0.1 m by 2,000 s.)
     """
     rb, tr = setup.robot, setup.traction
     lat = abs(tr.beta) * 2.0 / tr.eps_v * (rb.m * rb.d**2 + rb.I) / (rb.m * rb.I)
@@ -448,9 +579,28 @@ def metrics(res: Any, law: str, setup: Setup, start: Start) -> dict[str, Any]:
         "k1": setup.gains.k1, "K": setup.gains.K, "L": setup.gains.L,
         "start": asdict(start),
     }
+    if "phase" in res:
+        out.update(phase_metrics(res))
     if law != "baseline" and not diverged:
         out.update(decay_rates(res, setup))
     return out
+
+
+def phase_metrics(res: Any) -> dict[str, Any]:
+    """When the phased law's phases began (recorded rows; ``None``: never within the run).
+
+    ``sigma_started_at_s``: end of the pre-manoeuvre (0 when it was not needed);
+    ``parked_at_s``: start of the park phase; ``premanoeuvre``: whether one ran.
+    """
+    ph = np.asarray(res["phase"])
+    t = res.t
+
+    def first(k: int) -> float | None:
+        idx = np.nonzero(ph >= k)[0]
+        return float(t[idx[0]]) if idx.size else None
+
+    return {"premanoeuvre": bool(ph.size and ph[0] == 0), "sigma_started_at_s": first(1),
+            "parked_at_s": first(2)}
 
 
 def decay_rates(res: Any, setup: Setup) -> dict[str, float | None]:
@@ -460,10 +610,15 @@ def decay_rates(res: Any, setup: Setup) -> dict[str, float | None]:
     and, for ``phi``, ``t > 5/L`` (after the ``w2`` transient of Eq. 48).
     """
     t = res.t
+    # the phased law: fit the sigma-process rows only (phi is held in the park phase and
+    # turned, not decayed, in the pre-manoeuvre)
+    on = (np.asarray(res["phase"]) == 1) if "phase" in res else np.ones(t.shape, bool)
+    t_on = float(t[on][0]) if on.any() else 0.0
 
     def rate(y: NDArray[np.float64], t_min: float) -> float | None:
         a = np.abs(y)
-        sel = (t >= t_min) & (a > 1e-9 * max(a[0], 1e-300)) & (a > 1e-12)
+        a0 = a[on][0] if on.any() else a[0]
+        sel = on & (t >= t_on + t_min) & (a > 1e-9 * max(a0, 1e-300)) & (a > 1e-12)
         if sel.sum() < 5:
             return None
         return float(-np.polyfit(t[sel], np.log(a[sel]), 1)[0])

@@ -48,6 +48,8 @@ extern "C" {
 #define casadi_f21 CASADI_PREFIX(f21)
 #define casadi_f22 CASADI_PREFIX(f22)
 #define casadi_f23 CASADI_PREFIX(f23)
+#define casadi_f24 CASADI_PREFIX(f24)
+#define casadi_f25 CASADI_PREFIX(f25)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
@@ -55,12 +57,14 @@ extern "C" {
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_f9 CASADI_PREFIX(f9)
+#define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s11 CASADI_PREFIX(s11)
+#define casadi_s12 CASADI_PREFIX(s12)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -90,6 +94,15 @@ extern "C" {
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
+
+casadi_real casadi_fabs(casadi_real x) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>0 ? x : -x;
+#else
+  return fabs(x);
+#endif
+}
 
 casadi_real casadi_fmin(casadi_real x, casadi_real y) {
 /* Pre-c99 compatibility */
@@ -127,9 +140,10 @@ static const casadi_int casadi_s5[3] = {1, 1, 1};
 static const casadi_int casadi_s6[3] = {4, 1, 1};
 static const casadi_int casadi_s7[3] = {5, 1, 1};
 static const casadi_int casadi_s8[3] = {20, 1, 1};
-static const casadi_int casadi_s9[3] = {3, 1, 1};
-static const casadi_int casadi_s10[3] = {10, 1, 1};
-static const casadi_int casadi_s11[3] = {19, 1, 1};
+static const casadi_int casadi_s9[3] = {23, 1, 1};
+static const casadi_int casadi_s10[3] = {3, 1, 1};
+static const casadi_int casadi_s11[3] = {10, 1, 1};
+static const casadi_int casadi_s12[3] = {19, 1, 1};
 
 /* model_design_forces:(x[6],u[2],p[9])->(forces[6]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -2627,8 +2641,866 @@ CASADI_SYMBOL_EXPORT int regulation_control_paper_work_bytes(casadi_int *sz_arg,
   return 0;
 }
 
-/* regulation_sigma:(x[6],p[9])->(sigma[4]) */
+/* regulation_control_phased:(x[6],xc[2],p[9],gains[5])->(th_dot[2],xc_dot[2],diag[23]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103;
+  a000=0.;
+  a001=arg[1]? arg[1][1] : 0;
+  a001=(a000<a001);
+  a002=arg[0]? arg[0][0] : 0;
+  a003=casadi_sq(a002);
+  a004=arg[0]? arg[0][1] : 0;
+  a005=casadi_sq(a004);
+  a003=(a003+a005);
+  a003=sqrt(a003);
+  a005=arg[0]? arg[0][2] : 0;
+  a006=casadi_fabs(a005);
+  a007=arg[2]? arg[2][3] : 0;
+  a008=(a006*a007);
+  a003=(a003+a008);
+  a008=arg[2]? arg[2][8] : 0;
+  a009=arg[3]? arg[3][0] : 0;
+  a010=(a008*a009);
+  a011=arg[2]? arg[2][0] : 0;
+  a010=(a010*a011);
+  a012=arg[2]? arg[2][4] : 0;
+  a013=(2.*a012);
+  a014=(a010*a013);
+  a015=arg[3]? arg[3][2] : 0;
+  a016=arg[2]? arg[2][7] : 0;
+  a017=(2.*a016);
+  a010=(a017+a010);
+  a018=arg[3]? arg[3][1] : 0;
+  a019=(a018-a015);
+  a010=(a010*a019);
+  a010=(a015/a010);
+  a010=casadi_fabs(a010);
+  a014=(a014*a010);
+  a003=(a003-a014);
+  a014=(a003<=a000);
+  a010=(a001||a014);
+  a019=arg[2]? arg[2][6] : 0;
+  a020=arg[0]? arg[0][4] : 0;
+  a021=(a019*a020);
+  a022=8.6361685550944446e-78;
+  a023=casadi_fabs(a020);
+  a023=(a022<a023);
+  a024=casadi_sq(a008);
+  a025=casadi_sq(a020);
+  a026=(a024+a025);
+  a026=sqrt(a026);
+  a027=casadi_sq(a012);
+  a028=(a027*a011);
+  a029=arg[2]? arg[2][1] : 0;
+  a030=(a028+a029);
+  a031=(1./a029);
+  a031=(a031/a011);
+  a032=(a030*a031);
+  a032=(a032/a008);
+  a032=(a032*a016);
+  a033=arg[0]? arg[0][3] : 0;
+  a034=(a033*a011);
+  a035=(a012/a007);
+  a036=(a034*a035);
+  a037=casadi_sq(a007);
+  a038=(a029/a037);
+  a039=2.;
+  a040=(a038/a039);
+  a041=(a040*a020);
+  a041=(a036+a041);
+  a042=(a028/a037);
+  a043=(a042/a039);
+  a044=(a043*a020);
+  a041=(a041+a044);
+  a044=arg[0]? arg[0][5] : 0;
+  a040=(a040*a044);
+  a041=(a041-a040);
+  a043=(a043*a044);
+  a041=(a041-a043);
+  a043=(a032*a041);
+  a040=(a034/a007);
+  a045=4.;
+  a046=(a044/a045);
+  a047=(a040*a046);
+  a048=(a020/a045);
+  a040=(a048*a040);
+  a049=casadi_sq(a044);
+  a050=(a011/a045);
+  a051=(a012/a037);
+  a052=(a050*a051);
+  a053=(a049*a052);
+  a054=(a040+a053);
+  a047=(a047-a054);
+  a054=(a050*a020);
+  a051=(a051*a054);
+  a051=(a051*a044);
+  a047=(a047+a051);
+  a051=(a043+a047);
+  a055=(a011/a039);
+  a056=(a055*a020);
+  a057=(a055*a044);
+  a058=(a056+a057);
+  a032=(a032*a058);
+  a051=(a051+a032);
+  a051=(a026*a051);
+  a023=(a023?a051:0);
+  a023=(a021+a023);
+  a051=arg[2]? arg[2][5] : 0;
+  a051=(a019*a051);
+  a023=(a023/a051);
+  a023=(a010?a023:0);
+  a032=(!a010);
+  a059=arg[1]? arg[1][0] : 0;
+  a059=(a000<a059);
+  a006=(a006/a011);
+  a006=(a006*a017);
+  a006=(a006/a009);
+  a017=(a005*a012);
+  a060=sin(a005);
+  a061=(a060*a002);
+  a062=(a017-a061);
+  a063=cos(a005);
+  a064=(a063*a004);
+  a062=(a062+a064);
+  a065=(a062*a015);
+  a063=(a063*a002);
+  a060=(a060*a004);
+  a063=(a063+a060);
+  a060=(a063*a018);
+  a004=(a060*a005);
+  a004=(a065+a004);
+  a002=(a017*a015);
+  a004=(a004-a002);
+  a004=casadi_fabs(a004);
+  a006=(a006+a004);
+  a004=(a006<a000);
+  a002=(a059||a004);
+  a038=(a038/a045);
+  a045=(a038*a020);
+  a036=(a036/a039);
+  a066=(a045+a036);
+  a048=(a042*a048);
+  a066=(a066+a048);
+  a050=(a050*a044);
+  a054=(a054+a050);
+  a066=(a066+a054);
+  a038=(a038*a044);
+  a066=(a066-a038);
+  a042=(a042*a046);
+  a066=(a066-a042);
+  a046=(a027/a029);
+  a050=(a066*a046);
+  a038=(a038+a042);
+  a038=(a038+a054);
+  a038=(a038-a045);
+  a038=(a038-a036);
+  a038=(a038-a048);
+  a048=casadi_sq(a038);
+  a031=(2.*a031);
+  a031=(a031*a037);
+  a036=(a048*a031);
+  a045=(2.*a038);
+  a056=(a035*a056);
+  a034=(a034+a056);
+  a057=(a035*a057);
+  a034=(a034-a057);
+  a057=(a012/a029);
+  a056=(a034*a057);
+  a054=(a056/a011);
+  a054=(a054*a007);
+  a045=(a045*a054);
+  a042=(a036+a045);
+  a067=(2.*a066);
+  a054=(a054*a067);
+  a042=(a042+a054);
+  a068=casadi_sq(a066);
+  a069=casadi_sq(a011);
+  a070=(a068/a069);
+  a070=(a024+a070);
+  a071=casadi_sq(a007);
+  a071=casadi_sq(a071);
+  a072=casadi_sq(a029);
+  a071=(a071/a072);
+  a073=(a068*a071);
+  a070=(a070+a073);
+  a073=(a048/a069);
+  a070=(a070+a073);
+  a073=(a048*a071);
+  a070=(a070+a073);
+  a073=(a038*a067);
+  a069=(a073/a069);
+  a070=(a070+a069);
+  a071=(a071*a073);
+  a070=(a070-a071);
+  a013=(a013*a038);
+  a071=(a034/a072);
+  a073=casadi_sq(a007);
+  a073=(a007*a073);
+  a071=(a071*a073);
+  a013=(a013*a071);
+  a070=(a070+a013);
+  a067=(a067*a071);
+  a067=(a067*a012);
+  a070=(a070-a067);
+  a072=(a037/a072);
+  a072=(a072*a027);
+  a027=casadi_sq(a034);
+  a072=(a072*a027);
+  a070=(a070+a072);
+  a042=(a042+a070);
+  a031=(a068*a031);
+  a042=(a042-a031);
+  a042=sqrt(a042);
+  a042=(a016/a042);
+  a072=(a050*a042);
+  a027=(a072/a039);
+  a067=(a038*a018);
+  a071=(a067/a039);
+  a013=(a066*a018);
+  a073=(a013/a039);
+  a071=(a071+a073);
+  a073=(a034/a005);
+  a069=(a073*a015);
+  a074=(a069/a039);
+  a071=(a071+a074);
+  a028=(a028/a029);
+  a028=(a028*a034);
+  a028=(a028*a018);
+  a028=(a028*a005);
+  a074=(a028/a039);
+  a071=(a071+a074);
+  a074=(a015/a005);
+  a064=(a064-a061);
+  a064=(a074*a064);
+  a060=(a060+a064);
+  a060=(a011*a060);
+  a064=(a058+a060);
+  a061=arg[3]? arg[3][3] : 0;
+  a061=(a061/a039);
+  a075=(a064*a061);
+  a071=(a071+a075);
+  a074=(a063*a074);
+  a075=(a007/a029);
+  a076=(a075*a055);
+  a076=(a076*a038);
+  a077=(a074*a076);
+  a071=(a071+a077);
+  a077=casadi_sq(a005);
+  a065=(a065/a077);
+  a076=(a076*a065);
+  a071=(a071+a076);
+  a076=(a063*a069);
+  a076=(a076*a057);
+  a078=(a076*a055);
+  a071=(a071+a078);
+  a078=(a065*a056);
+  a079=(a078*a055);
+  a071=(a071+a079);
+  a079=(a013*a075);
+  a080=(a079*a062);
+  a080=(a080*a055);
+  a071=(a071+a080);
+  a080=(a067*a075);
+  a081=(a017*a080);
+  a081=(a081*a055);
+  a071=(a071+a081);
+  a081=-5.0000000000000000e-01;
+  a055=(a081/a029);
+  a055=(a055*a062);
+  a055=(a055*a034);
+  a055=(a055*a018);
+  a055=(a055*a012);
+  a055=(a055*a011);
+  a071=(a071+a055);
+  a055=(a081/a029);
+  a055=(a055*a062);
+  a055=(a055*a038);
+  a055=(a055*a018);
+  a055=(a055*a007);
+  a055=(a055*a011);
+  a071=(a071+a055);
+  a055=(a081/a029);
+  a055=(a055*a063);
+  a055=(a055/a005);
+  a055=(a055*a066);
+  a055=(a055*a015);
+  a055=(a055*a007);
+  a055=(a055*a011);
+  a071=(a071+a055);
+  a055=(a081/a029);
+  a055=(a055*a062);
+  a055=(a055/a077);
+  a055=(a055*a066);
+  a055=(a055*a015);
+  a055=(a055*a007);
+  a055=(a055*a011);
+  a071=(a071+a055);
+  a081=(a081/a029);
+  a081=(a081*a066);
+  a081=(a081*a018);
+  a081=(a081*a005);
+  a081=(a081*a007);
+  a081=(a081*a012);
+  a081=(a081*a011);
+  a071=(a071+a081);
+  a081=(a027+a071);
+  a055=(a029/a007);
+  a082=(a005*a009);
+  a082=(a082-a056);
+  a082=(a055*a082);
+  a083=(a041+a082);
+  a084=arg[3]? arg[3][4] : 0;
+  a084=(a084/a039);
+  a085=(a083*a084);
+  a081=(a081+a085);
+  a086=(a066*a009);
+  a087=(a086/a039);
+  a081=(a081+a087);
+  a068=(a057*a068);
+  a088=(a068/a039);
+  a081=(a081+a088);
+  a031=(a031+a070);
+  a031=(a031-a036);
+  a031=(a031-a045);
+  a031=(a031-a054);
+  a031=sqrt(a031);
+  a031=(a016/a031);
+  a054=(a031*a050);
+  a045=(a054/a039);
+  a081=(a081+a045);
+  a046=(a038*a046);
+  a036=(a046*a031);
+  a070=(a036/a039);
+  a081=(a081-a070);
+  a089=(a046*a042);
+  a090=(a089/a039);
+  a081=(a081-a090);
+  a091=(a034/a007);
+  a046=(a046*a091);
+  a092=(a046/a039);
+  a081=(a081-a092);
+  a050=(a091*a050);
+  a093=(a050/a039);
+  a081=(a081-a093);
+  a035=(a035*a034);
+  a094=(a035/a011);
+  a095=(a094*a031);
+  a096=(a095/a039);
+  a081=(a081-a096);
+  a094=(a094*a042);
+  a097=(a094/a039);
+  a081=(a081-a097);
+  a091=(a091/a029);
+  a098=casadi_sq(a012);
+  a098=(a012*a098);
+  a091=(a091*a098);
+  a031=(a091*a031);
+  a098=(a031/a039);
+  a081=(a081-a098);
+  a091=(a091*a042);
+  a042=(a091/a039);
+  a081=(a081-a042);
+  a099=(a038*a009);
+  a100=(a099/a039);
+  a081=(a081-a100);
+  a057=(a057*a048);
+  a048=(a057/a039);
+  a081=(a081-a048);
+  a035=(a035*a009);
+  a101=(a035/a039);
+  a081=(a081-a101);
+  a053=(a081+a053);
+  a102=-2.5000000000000000e-01;
+  a103=(a102/a007);
+  a103=(a103*a033);
+  a103=(a103*a044);
+  a103=(a103*a011);
+  a040=(a040+a103);
+  a102=(a102/a037);
+  a102=(a102*a020);
+  a102=(a102*a044);
+  a102=(a102*a012);
+  a102=(a102*a011);
+  a040=(a040+a102);
+  a053=(a053+a040);
+  a102=(a053*a026);
+  a102=(a021-a102);
+  a102=(a102/a051);
+  a102=(a002?a102:0);
+  a020=(!a002);
+  a070=(a070+a090);
+  a070=(a070+a092);
+  a070=(a070+a093);
+  a070=(a070+a096);
+  a070=(a070+a097);
+  a070=(a070+a098);
+  a070=(a070+a042);
+  a070=(a070+a100);
+  a070=(a070+a048);
+  a070=(a070+a101);
+  a070=(a070-a027);
+  a070=(a070-a087);
+  a070=(a070-a088);
+  a070=(a070-a045);
+  a045=(a000<=a005);
+  a088=3.1415926535897931e+00;
+  a088=(a045?a088:0);
+  a045=(!a045);
+  a087=-3.1415926535897931e+00;
+  a045=(a045?a087:0);
+  a088=(a088+a045);
+  a088=(a005-a088);
+  a009=(a009*a088);
+  a009=(a009-a056);
+  a055=(a055*a009);
+  a041=(a041+a055);
+  a084=(a084*a041);
+  a084=(a070-a084);
+  a047=(a084+a047);
+  a061=(a061*a058);
+  a047=(a047-a061);
+  a047=(a026*a047);
+  a021=(a021+a047);
+  a021=(a021/a051);
+  a020=(a020?a021:0);
+  a102=(a102+a020);
+  a032=(a032?a102:0);
+  a023=(a023+a032);
+  if (res[0]!=0) res[0][0]=a023;
+  a019=(a019*a044);
+  a044=casadi_fabs(a044);
+  a022=(a022<a044);
+  a024=(a024+a049);
+  a024=sqrt(a024);
+  a030=(a030/a029);
+  a030=(a030/a011);
+  a030=(a030*a058);
+  a030=(a030/a008);
+  a030=(a030*a016);
+  a025=(a025*a052);
+  a040=(a040+a025);
+  a043=(a040+a043);
+  a030=(a030-a043);
+  a030=(a024*a030);
+  a022=(a022?a030:0);
+  a022=(a019+a022);
+  a022=(a022/a051);
+  a022=(a010?a022:0);
+  a030=(!a010);
+  a071=(a071+a070);
+  a071=(a071-a085);
+  a085=(a040+a071);
+  a070=(a024*a085);
+  a070=(a019-a070);
+  a070=(a070/a051);
+  a070=(a002?a070:0);
+  a043=(!a002);
+  a061=(a061+a084);
+  a061=(a061+a040);
+  a061=(a024*a061);
+  a019=(a019-a061);
+  a019=(a019/a051);
+  a043=(a043?a019:0);
+  a070=(a070+a043);
+  a030=(a030?a070:0);
+  a022=(a022+a030);
+  if (res[0]!=0) res[0][1]=a022;
+  a059=(a059||a004);
+  a059=(a059||a001);
+  a059=(a059||a014);
+  a014=1.;
+  a059=(a059?a014:0);
+  if (res[1]!=0) res[1][0]=a059;
+  a059=(a010?a014:0);
+  if (res[1]!=0) res[1][1]=a059;
+  a000=(a005==a000);
+  a059=(!a000);
+  a059=(a059?a062:0);
+  if (res[2]!=0) res[2][0]=a059;
+  a059=(!a000);
+  a059=(a059?a063:0);
+  if (res[2]!=0) res[2][1]=a059;
+  a059=(!a000);
+  a059=(a059?a005:0);
+  if (res[2]!=0) res[2][2]=a059;
+  a059=(!a000);
+  a059=(a059?a034:0);
+  if (res[2]!=0) res[2][3]=a059;
+  a059=(!a000);
+  a059=(a059?a066:0);
+  if (res[2]!=0) res[2][4]=a059;
+  a059=(!a000);
+  a059=(a059?a038:0);
+  if (res[2]!=0) res[2][5]=a059;
+  a059=(!a000);
+  a060=(-a060);
+  a059=(a059?a060:0);
+  if (res[2]!=0) res[2][6]=a059;
+  a059=(!a000);
+  a082=(-a082);
+  a059=(a059?a082:0);
+  if (res[2]!=0) res[2][7]=a059;
+  a059=(!a000);
+  a059=(a059?a064:0);
+  if (res[2]!=0) res[2][8]=a059;
+  a059=(!a000);
+  a059=(a059?a083:0);
+  if (res[2]!=0) res[2][9]=a059;
+  a059=(!a000);
+  a083=(a062/a029);
+  a083=(a083*a034);
+  a083=(a083*a018);
+  a083=(a083*a012);
+  a083=(a083*a011);
+  a067=(a067+a013);
+  a067=(a067+a069);
+  a067=(a067+a028);
+  a075=(a075*a038);
+  a075=(a075*a011);
+  a074=(a074*a075);
+  a067=(a067+a074);
+  a065=(a065*a075);
+  a067=(a067+a065);
+  a076=(a076*a011);
+  a067=(a067+a076);
+  a078=(a078*a011);
+  a067=(a067+a078);
+  a079=(a079*a062);
+  a079=(a079*a011);
+  a067=(a067+a079);
+  a017=(a017*a080);
+  a017=(a017*a011);
+  a067=(a067+a017);
+  a083=(a083-a067);
+  a067=(a062/a029);
+  a067=(a067*a038);
+  a067=(a067*a018);
+  a067=(a067*a007);
+  a067=(a067*a011);
+  a083=(a083+a067);
+  a063=(a063/a029);
+  a063=(a063/a005);
+  a063=(a063*a066);
+  a063=(a063*a015);
+  a063=(a063*a007);
+  a063=(a063*a011);
+  a083=(a083+a063);
+  a063=(a062/a029);
+  a063=(a063/a077);
+  a063=(a063*a066);
+  a063=(a063*a015);
+  a063=(a063*a007);
+  a063=(a063*a011);
+  a083=(a083+a063);
+  a066=(a066/a029);
+  a066=(a066*a018);
+  a066=(a066*a005);
+  a066=(a066*a007);
+  a066=(a066*a012);
+  a066=(a066*a011);
+  a083=(a083+a066);
+  a059=(a059?a083:0);
+  if (res[2]!=0) res[2][10]=a059;
+  a059=(!a000);
+  a036=(a036+a089);
+  a036=(a036+a046);
+  a036=(a036+a050);
+  a036=(a036+a095);
+  a036=(a036+a094);
+  a036=(a036+a031);
+  a036=(a036+a091);
+  a036=(a036+a099);
+  a036=(a036+a057);
+  a036=(a036+a035);
+  a036=(a036-a086);
+  a036=(a036-a068);
+  a036=(a036-a054);
+  a036=(a036-a072);
+  a059=(a059?a036:0);
+  if (res[2]!=0) res[2][11]=a059;
+  a059=(!a000);
+  a081=(-a081);
+  a059=(a059?a081:0);
+  if (res[2]!=0) res[2][12]=a059;
+  a059=(!a000);
+  a071=(-a071);
+  a059=(a059?a071:0);
+  if (res[2]!=0) res[2][13]=a059;
+  a059=(!a000);
+  a053=(-a053);
+  a059=(a059?a053:0);
+  if (res[2]!=0) res[2][14]=a059;
+  a059=(!a000);
+  a085=(-a085);
+  a059=(a059?a085:0);
+  if (res[2]!=0) res[2][15]=a059;
+  a059=(!a000);
+  a024=(1./a024);
+  a026=(1./a026);
+  a024=(a024+a026);
+  a059=(a059?a024:0);
+  if (res[2]!=0) res[2][16]=a059;
+  a059=(!a000);
+  a062=(a062/a005);
+  a059=(a059?a062:0);
+  if (res[2]!=0) res[2][17]=a059;
+  a059=(!a000);
+  a059=(a059?a073:0);
+  if (res[2]!=0) res[2][18]=a059;
+  a000=(!a000);
+  a064=(a064*a005);
+  a000=(a000?a064:0);
+  if (res[2]!=0) res[2][19]=a000;
+  a006=(-a006);
+  if (res[2]!=0) res[2][20]=a006;
+  a003=(-a003);
+  if (res[2]!=0) res[2][21]=a003;
+  a039=(a010?a039:0);
+  a010=(!a010);
+  a002=(a002?a014:0);
+  a010=(a010?a002:0);
+  a039=(a039+a010);
+  if (res[2]!=0) res[2][22]=a039;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int regulation_control_phased(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f11(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int regulation_control_phased_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void regulation_control_phased_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void regulation_control_phased_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void regulation_control_phased_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int regulation_control_phased_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int regulation_control_phased_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real regulation_control_phased_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* regulation_control_phased_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "xc";
+    case 2: return "p";
+    case 3: return "gains";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* regulation_control_phased_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "th_dot";
+    case 1: return "xc_dot";
+    case 2: return "diag";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* regulation_control_phased_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* regulation_control_phased_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    case 2: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int regulation_control_phased_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int regulation_control_phased_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* regulation_phase_criteria:(x[6],p[9],gains[5])->(criteria[4]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  a00=arg[2]? arg[2][2] : 0;
+  a01=arg[0]? arg[0][2] : 0;
+  a02=arg[1]? arg[1][4] : 0;
+  a03=(a01*a02);
+  a04=cos(a01);
+  a05=arg[0]? arg[0][1] : 0;
+  a06=(a04*a05);
+  a06=(a03+a06);
+  a07=sin(a01);
+  a08=arg[0]? arg[0][0] : 0;
+  a09=(a07*a08);
+  a06=(a06-a09);
+  a06=(a00*a06);
+  a03=(a03*a00);
+  a06=(a06-a03);
+  a03=arg[2]? arg[2][1] : 0;
+  a09=(a03*a01);
+  a04=(a04*a08);
+  a07=(a07*a05);
+  a04=(a04+a07);
+  a09=(a09*a04);
+  a06=(a06+a09);
+  a06=casadi_fabs(a06);
+  a01=casadi_fabs(a01);
+  a09=arg[1]? arg[1][7] : 0;
+  a09=(2.*a09);
+  a04=arg[2]? arg[2][0] : 0;
+  a07=arg[1]? arg[1][0] : 0;
+  a10=(a04*a07);
+  a10=(a09/a10);
+  a11=(a01*a10);
+  a06=(a06+a11);
+  a06=(-a06);
+  if (res[0]!=0) res[0][0]=a06;
+  a06=arg[1]? arg[1][8] : 0;
+  a11=(a06*a04);
+  a11=(a11*a07);
+  a09=(a09+a11);
+  a03=(a03-a00);
+  a09=(a09*a03);
+  a00=(a00/a09);
+  a00=casadi_fabs(a00);
+  a09=(2.*a00);
+  a09=(a09*a02);
+  a09=(a09*a06);
+  a09=(a09*a04);
+  a09=(a09*a07);
+  a08=casadi_sq(a08);
+  a05=casadi_sq(a05);
+  a08=(a08+a05);
+  a08=sqrt(a08);
+  a05=arg[1]? arg[1][3] : 0;
+  a01=(a01*a05);
+  a08=(a08+a01);
+  a09=(a09-a08);
+  if (res[0]!=0) res[0][1]=a09;
+  a10=(-a10);
+  if (res[0]!=0) res[0][2]=a10;
+  a11=(a11*a00);
+  a11=(a11*a02);
+  if (res[0]!=0) res[0][3]=a11;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int regulation_phase_criteria(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f12(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int regulation_phase_criteria_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void regulation_phase_criteria_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void regulation_phase_criteria_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void regulation_phase_criteria_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int regulation_phase_criteria_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int regulation_phase_criteria_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real regulation_phase_criteria_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* regulation_phase_criteria_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    case 2: return "gains";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* regulation_phase_criteria_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "criteria";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* regulation_phase_criteria_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    case 2: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* regulation_phase_criteria_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int regulation_phase_criteria_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int regulation_phase_criteria_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* regulation_sigma:(x[6],p[9])->(sigma[4]) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[0]? arg[0][2] : 0;
@@ -2668,7 +3540,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_sigma(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_sigma_checkout(void) {
@@ -2742,7 +3614,7 @@ CASADI_SYMBOL_EXPORT int regulation_sigma_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* regulation_state:(z[6],p[9])->(x[6]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
   a0=arg[0]? arg[0][2] : 0;
@@ -2800,7 +3672,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_state(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_state_checkout(void) {
@@ -2874,7 +3746,7 @@ CASADI_SYMBOL_EXPORT int regulation_state_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* regulation_w:(x[6],p[9],gains[5])->(w[2]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -2945,7 +3817,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_w(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_w_checkout(void) {
@@ -3021,7 +3893,7 @@ CASADI_SYMBOL_EXPORT int regulation_w_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* regulation_z:(x[6],p[9])->(z[6]) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   a00=arg[0]? arg[0][2] : 0;
@@ -3087,7 +3959,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_z_checkout(void) {
@@ -3161,7 +4033,7 @@ CASADI_SYMBOL_EXPORT int regulation_z_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* regulation_zdot:(x[6],u[2],p[9])->(zdot[6]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
@@ -3266,7 +4138,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_zdot(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_zdot_checkout(void) {
@@ -3342,7 +4214,7 @@ CASADI_SYMBOL_EXPORT int regulation_zdot_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* turning_controller:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3545,7 +4417,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_checkout(void) {
@@ -3592,7 +4464,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -3623,7 +4495,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* turning_controller_dynamics:(x[8],xc[3],u[2],p[15],gains[9])->(xc_dot[3]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[4]? arg[4][0] : 0;
@@ -3675,7 +4547,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics_checkout(void) {
@@ -3723,7 +4595,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_dynamics_name_out(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s1;
     case 3: return casadi_s4;
     case 4: return casadi_s2;
@@ -3733,7 +4605,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_in(c
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
+    case 0: return casadi_s10;
     default: return 0;
   }
 }
@@ -3755,7 +4627,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_dynamics_work_bytes(casadi_int *sz_a
 }
 
 /* turning_controller_eq66_printed:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3955,7 +4827,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_checkout(void) {
@@ -4002,7 +4874,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_eq66_printed_name_out(casadi
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_eq66_printed_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -4033,7 +4905,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_work_bytes(casadi_int *
 }
 
 /* turning_laws:(x[8],xc[3],p[15],gains[9])->(laws[10]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4200,7 +5072,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws_checkout(void) {
@@ -4247,7 +5119,7 @@ CASADI_SYMBOL_EXPORT const char* turning_laws_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -4256,7 +5128,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -4278,7 +5150,7 @@ CASADI_SYMBOL_EXPORT int turning_laws_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* turning_pure_rolling:(x[8],p[15],gains_pr[3])->(u[2]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[2]? arg[2][2] : 0;
@@ -4303,7 +5175,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling_checkout(void) {
@@ -4350,7 +5222,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_pure_rolling_sparsity_in(casadi_i
   switch (i) {
     case 0: return casadi_s3;
     case 1: return casadi_s4;
-    case 2: return casadi_s9;
+    case 2: return casadi_s10;
     default: return 0;
   }
 }
@@ -4379,7 +5251,7 @@ CASADI_SYMBOL_EXPORT int turning_pure_rolling_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_sa_regulator:(x[8],xc[3],p[15],gains[9],gains_ref[2])->(u[2]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4576,7 +5448,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator_checkout(void) {
@@ -4624,7 +5496,7 @@ CASADI_SYMBOL_EXPORT const char* turning_sa_regulator_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_sa_regulator_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     case 4: return casadi_s1;
@@ -4656,7 +5528,7 @@ CASADI_SYMBOL_EXPORT int turning_sa_regulator_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_signals:(x[8],xc[3],u[2],p[15],gains[9])->(sig[19]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4902,7 +5774,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals_checkout(void) {
@@ -4950,7 +5822,7 @@ CASADI_SYMBOL_EXPORT const char* turning_signals_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s1;
     case 3: return casadi_s4;
     case 4: return casadi_s2;
@@ -4960,7 +5832,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
+    case 0: return casadi_s12;
     default: return 0;
   }
 }
@@ -4982,7 +5854,7 @@ CASADI_SYMBOL_EXPORT int turning_signals_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* turning_tyre:(slip[2],p[15])->(tyre[4]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -5055,7 +5927,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre_checkout(void) {

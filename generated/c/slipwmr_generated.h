@@ -215,6 +215,42 @@ int regulation_control_paper_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define regulation_control_paper_SZ_RES 2
 #define regulation_control_paper_SZ_IW 0
 #define regulation_control_paper_SZ_W 0
+int regulation_control_phased(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int regulation_control_phased_checkout(void);
+void regulation_control_phased_release(int mem);
+void regulation_control_phased_incref(void);
+void regulation_control_phased_decref(void);
+casadi_int regulation_control_phased_n_in(void);
+casadi_int regulation_control_phased_n_out(void);
+casadi_real regulation_control_phased_default_in(casadi_int i);
+const char* regulation_control_phased_name_in(casadi_int i);
+const char* regulation_control_phased_name_out(casadi_int i);
+const casadi_int* regulation_control_phased_sparsity_in(casadi_int i);
+const casadi_int* regulation_control_phased_sparsity_out(casadi_int i);
+int regulation_control_phased_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int regulation_control_phased_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define regulation_control_phased_SZ_ARG 4
+#define regulation_control_phased_SZ_RES 3
+#define regulation_control_phased_SZ_IW 0
+#define regulation_control_phased_SZ_W 0
+int regulation_phase_criteria(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int regulation_phase_criteria_checkout(void);
+void regulation_phase_criteria_release(int mem);
+void regulation_phase_criteria_incref(void);
+void regulation_phase_criteria_decref(void);
+casadi_int regulation_phase_criteria_n_in(void);
+casadi_int regulation_phase_criteria_n_out(void);
+casadi_real regulation_phase_criteria_default_in(casadi_int i);
+const char* regulation_phase_criteria_name_in(casadi_int i);
+const char* regulation_phase_criteria_name_out(casadi_int i);
+const casadi_int* regulation_phase_criteria_sparsity_in(casadi_int i);
+const casadi_int* regulation_phase_criteria_sparsity_out(casadi_int i);
+int regulation_phase_criteria_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int regulation_phase_criteria_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define regulation_phase_criteria_SZ_ARG 3
+#define regulation_phase_criteria_SZ_RES 1
+#define regulation_phase_criteria_SZ_IW 0
+#define regulation_phase_criteria_SZ_W 0
 int regulation_sigma(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int regulation_sigma_checkout(void);
 void regulation_sigma_release(int mem);
