@@ -492,15 +492,32 @@ def park_margin() -> sp.Expr:
     return 2 * park_floor() - (rho + S.b * sp.Abs(S.phi))
 
 
-def turn_target() -> sp.Expr:
-    """Pre-manoeuvre target heading (ours): ``pi`` for ``phi >= 0``, ``-pi`` otherwise.
+def turn_margin() -> sp.Expr:
+    """Eqs. 15, 48-49 (ours): ``k1 |z3| - |z3'|``; the sigma-process may start only where >= 0.
 
-    Turning away from 0 towards the half-turn increases ``|z3|``, and with it ``v_H |z3|``,
-    while ``|z3 E nu1| <= (l1 |z3| + l2) |P_o|``; so the start margin becomes positive
-    before ``|phi| = l2 |P_o|/(v_H - l1 |P_o|)`` whenever that is below pi (the runtime
-    refuses starts for which no heading of the turn has a positive margin).
+    Eq. 49's ``r2 = D w2/y1`` enters ``A2~`` (the perturbation of A1) and, with Eq. 15,
+    ``r2 = -(z3'/z3 + k1)``. From rest (the paper's starts) ``r2 = -k1``. While the robot
+    turns, ``|z3'/z3|`` can be far larger (the pre-manoeuvre's turn: ``k1 pi/2 / z3``), and
+    Eq. 28's ``D x2 v2/y1`` then drives ``x3`` at that rate: measured, a handover at
+    ``phi = -1e-3`` while turning threw the robot 30 m. ``|z3'| <= k1 |z3|`` keeps
+    ``|r2 + k1| <= k1``: the sigma-process starts no harder than from rest.
     """
-    return sp.Piecewise((sp.pi, S.phi >= 0), (-sp.pi, True))
+    z3dot = zc.zdot_eq13_16("eps")[2]
+    return S.k1 * sp.Abs(S.z3) - sp.Abs(z3dot)
+
+
+def turn_target() -> sp.Expr:
+    """Pre-manoeuvre target heading (ours): ``pi/2`` for ``phi >= 0``, ``-pi/2`` otherwise.
+
+    The turn ``z3' -> -k1 (z3 - phi_t)`` (:func:`nu_premanoeuvre`) meets :func:`turn_margin`
+    once ``|phi_t - z3| <= |z3|``, i.e. at ``|phi| >= pi/4`` (about ``ln 2/k1`` = 16 s from a
+    small heading), and comes to rest at ``phi_t``, where the turn margin holds in the
+    limit. There ``|z3 E nu1| <= (l1 pi/2 + l2) |P_o|``, so the start margin is positive
+    for ``|P_o| < v_H/(l1 + 2 l2/pi)`` (14 m with the Sec. 4.1 values; the runtime refuses
+    starts whose start margin at ``phi_t`` is not positive). From ``|phi| > pi/2`` the turn
+    runs back towards ``+-pi/2``.
+    """
+    return sp.Piecewise((sp.pi / 2, S.phi >= 0), (-sp.pi / 2, True))
 
 
 _PHI_T = sp.Symbol("phi_t", real=True)
@@ -615,16 +632,16 @@ def _in_state(e: sp.Expr) -> sp.Expr:
     return e.subs(dict(zip(S.Z, zc.z_of_state_eq12(), strict=True)), simultaneous=True)
 
 
-PHASE_DIAG_LABELS = ["start_margin", "park_margin", "phase"]
-PHASE_DIAG_UNITS = ["m/s", "m", "1"]
+PHASE_DIAG_LABELS = ["start_margin", "turn_margin", "park_margin", "phase"]
+PHASE_DIAG_UNITS = ["m/s", "1/s", "m", "1"]
 
 
 @cache
 def phased_control() -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     """The corrected law in phases (ours): ``(th_dot, xc_dot, diag)`` in ``(x, [t_sigma, t_park])``.
 
-    * sigma-process (``regulation_control_corrected``) once :func:`start_margin` > 0 (or
-      ``t_sigma > 0``: latched);
+    * sigma-process (``regulation_control_corrected``) once :func:`start_margin` > 0 and
+      :func:`turn_margin` >= 0 (or ``t_sigma > 0``: latched);
     * pre-manoeuvre (:func:`premanoeuvre_control`) before that;
     * park (:func:`park_control`, the momenta braked to 0) once :func:`park_margin` >= 0
       (or ``t_park > 0``).
@@ -635,21 +652,26 @@ def phased_control() -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     the park law brakes the momenta ``z5 +/- z6`` at rates ``K, L`` and the lateral
     traction brakes ``z4``; the set ``{eta' = v1 = v2 = 0}`` is an exact equilibrium for
     any pose, the law does not read the pose, and the robot coasts at most ``|P_o'|/lam``
-    (~1e-10 m with ``|P_o'| ~ k1 |P_o|`` at the switch, :func:`park_rate`). Why the handover to the sigma-process never crosses ``z3 = 0``: at the
-    switch the robot turns away from 0 (``z3 z3' > 0``), so Eq. 48's ``-D w20 = z3' + k1
-    z3`` has the sign of ``z3`` and ``y1 = (y10 - c) e^{-k1 t} + c e^{-L t}`` (``c = D
-    w20/(L - k1)``) keeps the sign of ``y10`` for every ``L != k1``.
+    (~1e-10 m with ``|P_o'| ~ k1 |P_o|`` at the switch, :func:`park_rate`).
+
+    Why the handover to the sigma-process never makes ``phi`` cross 0: it happens with
+    ``|z3'| <= k1 |z3|`` (:func:`turn_margin`), so Eq. 48's ``q = -D w20 = z3' + k1 z3``
+    has the sign of ``z3`` (or is 0), and Eq. 48 solved, ``y1 = y10 e^{-k1 t} + c (e^{-L t}
+    - e^{-k1 t})`` with ``c = -q/(L - k1)``, adds a term of the sign of ``y10`` for every
+    ``L != k1``: ``|y1| >= |y10| e^{-k1 t} > 0``.
 
     ``diag`` is the corrected law's (Eqs. 40-51 quantities; reported as 0 where ``z3 = 0``,
-    where they are undefined) followed by ``start_margin``, ``park_margin`` and ``phase``
-    (0 pre-manoeuvre, 1 sigma-process, 2 park).
+    where they are undefined) followed by ``start_margin``, ``turn_margin``,
+    ``park_margin``, ``phase`` (0 pre-manoeuvre, 1 sigma-process, 2 park).
     """
     th_sig, diag_sig = control_state("corrected")
     th_pre = premanoeuvre_control()
     th_park = park_control()
     m_start = _in_state(start_margin())
+    m_turn = _in_state(turn_margin())
     m_park = park_margin()
-    sig_on = sp.Or(sp.StrictGreaterThan(t_sigma, 0), sp.StrictGreaterThan(m_start, 0))
+    sig_on = sp.Or(sp.StrictGreaterThan(t_sigma, 0),
+                   sp.And(sp.StrictGreaterThan(m_start, 0), sp.GreaterThan(m_turn, 0)))
     park_on = sp.Or(sp.StrictGreaterThan(t_park, 0), sp.GreaterThan(m_park, 0))
     th = sp.Matrix([sp.Piecewise((th_park[i], park_on), (th_sig[i], sig_on), (th_pre[i], True))
                     for i in range(2)])
@@ -657,14 +679,14 @@ def phased_control() -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
                         sp.Piecewise((sp.S.One, park_on), (sp.S.Zero, True))])
     phase = sp.Piecewise((2, park_on), (1, sig_on), (0, True))
     diag = sp.Matrix([sp.Piecewise((sp.S.Zero, sp.Eq(S.phi, 0)), (d, True)) for d in diag_sig]
-                     + [m_start, m_park, phase])
+                     + [m_start, m_turn, m_park, phase])
     return th, xc_dot, diag
 
 
 def phase_criteria() -> sp.Matrix:
-    """``[start_margin, park_margin, v_H, |x2*|]`` in the design state (for checks and plots)."""
-    return sp.Matrix([_in_state(start_margin()), park_margin(), hurwitz_speed_bound(),
-                      park_floor()])
+    """``[start_margin, turn_margin, park_margin, v_H, |x2*|]`` in the design state."""
+    return sp.Matrix([_in_state(start_margin()), _in_state(turn_margin()), park_margin(),
+                      hurwitz_speed_bound(), park_floor()])
 
 
 # --- emission --------------------------------------------------------------------------------
@@ -716,8 +738,9 @@ def emit_specs() -> list[FunctionSpec]:
         tags=("regulation", "corrected", "phased"), domain=dom))
     specs.append(FunctionSpec(
         "regulation_phase_criteria", (xd, pd, gains),
-        (port("criteria", phase_criteria(), ["start_margin", "park_margin", "v_hurwitz",
-                                             "park_floor"], ["m/s", "m", "m/s", "m"]),),
+        (port("criteria", phase_criteria(), ["start_margin", "turn_margin", "park_margin",
+                                             "v_hurwitz", "park_floor"],
+              ["m/s", "1/s", "m", "m/s", "m"]),),
         ("38", "40", "33", "34", "35"), phase_criteria,
         notes="ours: the phase-switch criteria of regulation_control_phased", domain=dom))
     specs.append(_baseline_spec())

@@ -332,22 +332,9 @@ def start_criteria(setup: Setup, state: NDArray[np.float64], law: str = DEFAULT_
     return {k: float(v) for k, v in zip(labels, vals, strict=True)}
 
 
-#: headings sampled along the pre-manoeuvre's turn when checking that it can end
-TURN_SAMPLES = 256
-
-
-def premanoeuvre_reachable(setup: Setup, start: Start) -> bool:
-    """Whether some heading of the pre-manoeuvre's turn (``phi0`` -> ``+-pi``) has a
-    positive start margin (the turn in place keeps ``P_o``; the margin is evaluated by the
-    emitted criterion at :data:`TURN_SAMPLES` headings of the turn, ends included)."""
-    xs = start.state()
-    target = math.pi if xs[2] >= 0 else -math.pi
-    for ph in np.linspace(xs[2], target, TURN_SAMPLES):
-        st = xs.copy()
-        st[2] = ph
-        if start_criteria(setup, st)["start_margin"] > 0:
-            return True
-    return False
+def premanoeuvre_target(state: NDArray[np.float64]) -> float:
+    """The pre-manoeuvre's target heading (``derive.regulation.turn_target``): ``+-pi/2``."""
+    return math.pi / 2 if state[2] >= 0 else -math.pi / 2
 
 
 def check_start(setup: Setup, start: Start, law: str, require_condition: bool = False
@@ -355,11 +342,13 @@ def check_start(setup: Setup, start: Start, law: str, require_condition: bool = 
     """Refuse starts outside what the law covers.
 
     ``corrected`` (phased): every heading is accepted, ``phi0 = 0`` included (the
-    pre-manoeuvre turns the robot in place until the sigma-process can start); refused
-    are only starts from which no heading of that turn gives a positive start margin
-    (the sigma-process's forward-speed demand stays above the Hurwitz speed bound
-    ``v_H = 2 |beta|/(m k1)`` at every heading: ``|P_o|`` beyond ~ ``v_H/(l1 + l2/pi)``,
-    19.5 m with the Sec. 4.1 values). ``derived``, ``paper``: ``phi0 = 0`` is refused.
+    pre-manoeuvre turns the robot in place, towards ``+pi/2`` from exactly 0, until the
+    sigma-process can start). Refused are only starts that need the pre-manoeuvre and
+    whose start margin is not positive at its target heading ``+-pi/2`` either (the
+    forward-speed demand stays above the Hurwitz speed bound ``v_H = 2 |beta|/(m k1)``:
+    ``|P_o|`` beyond about ``v_H/(l1 + 2 l2/pi)``, 14 m with the Sec. 4.1 values; the
+    turn would come to rest there and never hand over). ``derived``, ``paper``:
+    ``phi0 = 0`` is refused.
 
     Raises:
         SingularStateError: as above, or, with ``require_condition``, ``y10 w10 < 0`` (the
@@ -370,14 +359,16 @@ def check_start(setup: Setup, start: Start, law: str, require_condition: bool = 
     xs = start.state()
     if law == "corrected":
         c = start_criteria(setup, xs)
-        if c["start_margin"] <= 0 and c["park_margin"] < 0 and not premanoeuvre_reachable(
-                setup, start):
+        at_target = xs.copy()
+        at_target[2] = premanoeuvre_target(xs)
+        ct = start_criteria(setup, at_target)
+        if c["start_margin"] <= 0 and c["park_margin"] < 0 and ct["start_margin"] <= 0:
             raise SingularStateError(
-                f"start ({start.x0}, {start.y0}, {start.phi0}): at no heading of the turn in "
-                f"place towards {'+' if xs[2] >= 0 else '-'}pi is the sigma-process's forward-"
-                f"speed demand below the Hurwitz speed bound v_H = {c['v_hurwitz']:.4g} m/s "
-                "(start_margin <= 0): too far from the goal for this law; use --law baseline "
-                "or start closer")
+                f"start ({start.x0}, {start.y0}, {start.phi0}): the sigma-process cannot start "
+                f"here, and at the pre-manoeuvre's target heading {at_target[2]:+.4g} rad its "
+                f"forward-speed demand is still above the Hurwitz speed bound v_H = "
+                f"{c['v_hurwitz']:.4g} m/s (start_margin {ct['start_margin']:.3g} <= 0): too "
+                "far from the goal for this law; use --law baseline or start closer")
     elif abs(xs[2]) < 1e-9:
         raise SingularStateError(
             f"phi0 = {start.phi0}: the sigma-process (Eq. 25) divides by z3 = phi, which is 0 "
