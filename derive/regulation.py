@@ -615,7 +615,7 @@ def park_control() -> sp.Matrix:
 
 
 def park_rate() -> sp.Expr:
-    """Eq. 16 (ours): the lateral slip's own braking rate at rest, ``-d z4'/d z4 = 2 |beta| A/eps_v``.
+    """Eq. 16 (ours): the lateral slip's braking rate at rest, ``-d z4'/d z4 = 2 |beta| A/eps_v``.
 
     ``z4' = beta (A z4 - ...) G_gamma`` (Eq. 16) with ``G_gamma = 2/eps_v`` at rest (the
     plant's ``|v|_eps``). The park law brakes the wheel momenta at this same rate: the
@@ -733,8 +733,9 @@ def emit_specs() -> list[FunctionSpec]:
          port("diag", diag, DIAG_LABELS + PHASE_DIAG_LABELS, DIAG_UNITS + PHASE_DIAG_UNITS)),
         ("38", "40", "41", "46", "47", "19", "20", "8"), phased_control,
         notes="ours: corrected law in phases (pre-manoeuvre turn in place / sigma-process / "
-              "park: momenta braked by Eqs. 46-47 with nu = 0), switched in-graph on start_margin > 0 and park_margin >= 0, "
-              "latched by the clocks xc",
+              "park: momenta braked by Eqs. 46-47 with nu = 0), switched in-graph on "
+              "start_margin > 0 and turn_margin >= 0, then park_margin >= 0; latched by the "
+              "clocks xc",
         tags=("regulation", "corrected", "phased"), domain=dom))
     specs.append(FunctionSpec(
         "regulation_phase_criteria", (xd, pd, gains),

@@ -110,10 +110,111 @@ def test_grid_reaches_goal() -> None:
 
 
 def test_singular_start() -> None:
+    """Only the laws without a pre-manoeuvre refuse phi0 = 0; corrected refuses only the far."""
     with pytest.raises(SingularStateError, match="z3"):
-        R.simulate_regulation("corrected", R.Start(1.0, 1.0, 0.0))
+        R.simulate_regulation("derived", R.Start(1.0, 1.0, 0.0))
+    R.check_start(R.Setup(), R.Start(1.0, 1.0, 0.0), "corrected")  # the turn handles it
+    with pytest.raises(SingularStateError, match="Hurwitz speed bound"):
+        R.check_start(R.Setup(), R.Start(30.0, 0.0, 1.0), "corrected")
+    R.check_start(R.Setup(), R.Start(10.0, 0.0, 1.0), "corrected")
     with pytest.raises(SingularStateError, match="y10 w10"):
         R.check_start(R.Setup(), R.Start(1.0, -1.0, 0.3), "corrected", require_condition=True)
+
+
+def _reached(o: dict[str, object]) -> bool:
+    return (not o["diverged"] and float(o["final_position_error_m"]) <= 0.01  # type: ignore
+            and float(o["final_heading_error_rad"]) <= 0.01)  # type: ignore[arg-type]
+
+
+def test_small_headings_take_the_premanoeuvre() -> None:
+    """Issue 11.2: starts at phi0 = 1e-3 and exactly 0 turn in place first, then reach the goal."""
+    starts = [R.Start(1.0, 1.0, 1e-3), R.Start(1.0, 1.0, 0.0), R.Start(-2.0, 0.5, -2e-4)]
+    out = R.simulate_grid(starts, "corrected")
+    for o in out:
+        assert _reached(o), o["start"]
+        assert o["premanoeuvre"] and 10.0 < o["sigma_started_at_s"] < 25.0, o
+        assert o["settle_time_s"] < 150.0 and o["max_wheel_speed_rad_s"] < 10.0, o
+    # the laws without phases still fail from the first start (the issue's reproduction)
+    assert R.simulate_regulation("derived", starts[0]).metrics["diverged"]
+
+
+def test_phases_in_the_record(runs: dict[str, R.RegulationRun]) -> None:
+    """Sec. 4.1 start: no pre-manoeuvre (margin > 0 at rest), sigma-process from t = 0."""
+    m, res = runs["corrected"].metrics, runs["corrected"].result
+    assert not m["premanoeuvre"] and m["sigma_started_at_s"] == 0.0 and m["parked_at_s"] is None
+    assert set(np.unique(res["phase"])) == {1.0}
+    assert np.allclose(res["t_sigma"], res.t) and not res["t_park"].any()
+
+
+@pytest.mark.slow
+def test_parked_robot_stays_parked() -> None:
+    """Issue 11.1: within 1 cm / 0.01 rad at t = 2,000 s from Sec. 4.1 and grid starts."""
+    grid = R.grid_starts()
+    starts = [R.Start(), grid[0], grid[37], grid[101], grid[-1]]
+    setup = R.Setup(sim=R.RegulationSim(t_final=2000.0, record_every=1000))
+    out = R.simulate_grid(starts, "corrected", setup)
+    floor = R.start_criteria(setup, R.Start().state())["park_floor"]
+    for o in out:
+        assert _reached(o), o["start"]
+        assert o["parked_at_s"] is not None and o["parked_at_s"] < 400.0, o
+        assert o["final_position_error_m"] <= 2 * floor + 1e-9, o  # parked at the floor
+    run = R.simulate_regulation("corrected", setup=setup)
+    res, t_park = run.result, run.metrics["parked_at_s"]
+    after = res.t >= t_park + 1.0
+    for col in ("x0", "y0", "phi"):
+        assert np.ptp(res[col][after]) < 1e-9  # nothing moves once parked
+    assert abs(run.metrics["settle_time_s"] - 118.6) < 0.05  # the settle time did not change
+
+
+@pytest.mark.slow
+def test_random_starts_all_reach_the_goal() -> None:
+    """Issue 11.2 bar: 200 seeded starts, +-3 m, |phi0| log-uniform in [1e-4, pi], both signs."""
+    rng = np.random.default_rng(2026)
+    starts = []
+    for _ in range(200):
+        x, y = rng.uniform(-3.0, 3.0, 2)
+        mag = 10.0 ** rng.uniform(-4.0, math.log10(math.pi))
+        starts.append(R.Start(float(x), float(y), float(rng.choice([-1.0, 1.0]) * mag)))
+    out = R.simulate_grid(starts, "corrected")
+    refused = [o for o in out if "refused" in o]
+    assert all(o["refused"] for o in refused)
+    assert sum(_reached(o) for o in out if "refused" not in o) + len(refused) == 200
+    assert not refused  # within +-3 m nothing needs refusing
+    assert sum(o["premanoeuvre"] for o in out) > 50  # the small headings did use the turn
+
+
+def test_divergence_rerun_is_bounded() -> None:
+    """Issue 11.4: the divergence is resolved by re-running one record interval only."""
+    setup = R.Setup(sim=R.RegulationSim(t_final=20.0, record_every=500))
+    run = R.simulate_regulation("paper", setup=setup)
+    res, m = run.result, run.metrics
+    assert m["diverged"]
+    info = res.meta["refined_divergence"]
+    coarse = round(info["from_t_s"] / 0.5) + 1
+    assert len(res) == coarse + info["rows"] - 1 <= coarse + 500
+    assert info["from_t_s"] < m["diverged_at_s"] <= info["from_t_s"] + 0.5
+    assert np.all(np.diff(res.t) > 0) and np.isfinite(res.table()).all()
+    fine = R.simulate_regulation("paper", setup=R.Setup(sim=R.RegulationSim(
+        t_final=20.0, record_every=1)))
+    assert abs(fine.metrics["diverged_at_s"] - m["diverged_at_s"]) < 1e-9
+
+
+def test_mismatch_loop() -> None:
+    """The controller reads p_model, the plant p: same model -> same run; other beta -> other."""
+    setup = R.Setup(sim=R.RegulationSim(t_final=20.0))
+    loop, loop_mm = R._loop("corrected"), R._loop("corrected", mismatch=True)
+    assert "p_model" in loop_mm.params and "p_model" not in loop.params
+    from slipwmr.engine import simulate
+
+    x0 = R.Start().state()
+    a = simulate(loop, x0, None, R.param_vectors(setup, "corrected"), 20.0, 1e-3, 1, 100)
+    b = simulate(loop_mm, x0, None, R.param_vectors(setup, "corrected", setup), 20.0, 1e-3, 1,
+                 100)
+    assert np.array_equal(a.x, b.x)
+    other = replace(setup, traction=LinearTraction(beta=-9.0))
+    c = simulate(loop_mm, x0, None, R.param_vectors(setup, "corrected", other), 20.0, 1e-3, 1,
+                 100)
+    assert np.max(np.abs(c.x - a.x)) > 1e-6
 
 
 def _cli(tmp: Path, *args: str) -> int:
@@ -167,8 +268,19 @@ def test_cli_bad_parameters(tmp_path: Path, capsys: pytest.CaptureFixture[str], 
 
 
 def test_cli_singular_exit_2(tmp_path: Path) -> None:
-    assert _cli(tmp_path / "s", "--phi0", "0") == 2
+    assert _cli(tmp_path / "s", "--phi0", "0", "--law", "derived") == 2
     assert not (tmp_path / "s").exists()
+    assert _cli(tmp_path / "far", "--x0", "30", "--y0", "0", "--phi0", "1") == 2
+    assert not (tmp_path / "far").exists()
+
+
+def test_cli_small_heading_reaches_goal(tmp_path: Path) -> None:
+    """Issue 11.2's reproduction: --x0 1 --y0 1 --phi0 0.001 exited 3 at 3 ms."""
+    out = tmp_path / "small"
+    assert _cli(out, "--x0", "1", "--y0", "1", "--phi0", "0.001", "--no-plots",
+                "--no-baseline") == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["premanoeuvre"] and m["final_position_error_m"] < 0.01
 
 
 def test_start_wraps_heading() -> None:
