@@ -163,7 +163,8 @@ def test_parked_robot_stays_parked() -> None:
     after = res.t >= t_park + 1.0
     for col in ("x0", "y0", "phi"):
         assert np.ptp(res[col][after]) < 1e-9  # nothing moves once parked
-    assert abs(run.metrics["settle_time_s"] - 118.6) < 0.05  # the settle time did not change
+    # the settle time is unchanged (118.6 s at 0.1 s rows; these rows are 1 s apart)
+    assert abs(run.metrics["settle_time_s"] - 118.6) <= 1.0
 
 
 @pytest.mark.slow
