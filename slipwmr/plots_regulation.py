@@ -117,6 +117,41 @@ def fig07b_baseline_comparison(runs: Mapping[str, Any], path: Path) -> None:
     _save(fig, path)
 
 
+PHASE_FIGURE = "fig08_phases.png"
+_PHASE_COLOURS = {0: "tab:orange", 1: "tab:blue", 2: "tab:green"}
+
+
+def fig08_phases(runs: Mapping[str, Any], path: Path) -> None:
+    """The phased corrected law: ``|P_o|`` and ``|phi|`` (log) with the phases shaded.
+
+    Args:
+        runs: titled runs of the ``corrected`` law (e.g. ``{"Sec. 4.1 start, 2000 s": run,
+            "phi0 = 1e-3": run}``), one row of panels each.
+        path: target file.
+    """
+    from slipwmr.regulation import PHASES, SETTLE_PHI_RAD, SETTLE_POS_M
+
+    plt = _plt()
+    fig, axs = plt.subplots(len(runs), 2, figsize=(11, 3.6 * len(runs)), squeeze=False)
+    for row, (title, run) in zip(axs, runs.items(), strict=True):
+        r = run.result
+        ph = np.asarray(r["phase"])
+        for ax, y, lab, band in ((row[0], np.hypot(r["x0"], r["y0"]), "|P_o| [m]", SETTLE_POS_M),
+                                 (row[1], np.abs(r["phi"]), "|phi| [rad]", SETTLE_PHI_RAD)):
+            ax.semilogy(r.t, np.maximum(y, 1e-12), "k-", lw=1.2)
+            for k, name in PHASES.items():
+                on = ph == k
+                if on.any():
+                    ax.fill_between(r.t, 1e-12, 1e2, where=on, color=_PHASE_COLOURS[k],
+                                    alpha=0.18, lw=0, label=name)
+            ax.axhline(band, color="k", lw=0.8, ls=":")
+            ax.set_ylim(1e-9, 10), ax.set_xlabel("t [s]"), ax.set_ylabel(lab)
+            ax.grid(True, which="major"), ax.set_title(title, fontsize=9)
+        row[0].legend(loc="upper right", fontsize=8)
+    fig.suptitle("corrected law: pre-manoeuvre, sigma-process, park")
+    _save(fig, path)
+
+
 def all_figures(runs: Mapping[str, Any], main: str, out: Path, comparison: bool = True
                 ) -> list[Path]:
     """Write the figures of :data:`FIGURES` into ``out``; return the paths.

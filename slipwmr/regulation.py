@@ -5,7 +5,17 @@ Eq. 8 with both slips, wheel-speed inputs, the named speed regularisation
 ``eps_v``). The laws are the emitted ``regulation_control_<law>`` functions:
 
 * ``corrected`` (default, ours): the derived law with ``z1 -> z1 + (bB/D) z3`` in
-  ``nu1`` (see ``derive.regulation.quasi_steady_offset``); reaches the goal.
+  ``nu1`` (see ``derive.regulation.quasi_steady_offset``), run in three phases by the
+  emitted ``regulation_control_phased``: a *pre-manoeuvre* (turn in place towards
+  ``+-pi/2``, regular everywhere) where the sigma-process cannot start, the
+  *sigma-process* itself, and *park* (the wheel momenta braked to 0) once the robot is
+  within twice the sigma-process's own position floor of the goal. The switches are
+  decided in the compiled graph from derived criteria (``regulation_phase_criteria``:
+  the forward-speed demand vs the Hurwitz speed bound ``2 |beta|/(m k1)``, the heading
+  rate vs ``k1 |phi|``, the distance vs the ``eps_v`` floor ``|x2*|``) and latched by two
+  clocks, the loop's controller state ``xc = [t_sigma, t_park]``. Reaches the goal from
+  every heading (``phi0 = 0`` included) and stays parked for ever (measured: 3.4 um,
+  1.2e-5 rad at 2,000 s; the sigma-process alone left the goal by 17.9 m at 1,250 s).
 * ``derived``: Eqs. 40-41, 46-47 with the derived ``s1, s2`` and ``C``; converges to
   a pose ``d l2/(l2 - l1)`` (10 cm) off the goal along the final heading (it passes
   the origin and settles beyond it), as the derivation predicts.
@@ -26,8 +36,10 @@ monotone); ``eps_v = 1e-3``, 100 Hz: 2.4 cm and ``phi = -0.014`` (fails the 1 cm
 (``tests/test_regulation.py::test_eps_independence``); :func:`auto_substeps` keeps
 RK4 stable for the lateral slip rate ``|beta| (2/eps_v) A``.
 
-Singular starts: ``z3 = phi = 0`` (the sigma-process is undefined) raises
-:class:`SingularStateError`. ``y10 w10 < 0`` is outside what the paper's proof
+Singular starts: for ``derived`` and ``paper``, ``z3 = phi = 0`` (the sigma-process is
+undefined) raises :class:`SingularStateError`; ``corrected`` turns first and refuses only
+starts too far for the sigma-process at any heading of its turn (:func:`check_start`).
+``y10 w10 < 0`` is outside what the paper's proof
 covers (its condition after Eq. 51 is sufficient, not necessary): such starts are
 run and flagged (``metrics["inside_paper_condition"]``); every one of the 96 such
 starts of the 192-pose grid reaches the goal with the corrected law.
@@ -666,7 +678,10 @@ def reproduce(out: Path, note: Any = None, grid: bool = True) -> dict[str, Any]:
         grid: also run the 192-start grid with the default law (``out/grid.json``).
 
     Returns:
-        ``{"by_law": {law: metrics}, "default_law": DEFAULT_LAW, "grid": summary | None}``.
+        ``{"by_law": {law: metrics}, "default_law": DEFAULT_LAW, "grid": summary | None,
+        "phase_figure": file name, "long_run": claim, "small_heading": claim}``; the last
+        two are the numbers of :func:`phase_runs` (final errors, when the sigma-process
+        began, when the robot parked, settle time).
     """
     say = note or (lambda _msg: None)
     runs = {law: simulate_regulation(law) for law in ALL_LAWS}
@@ -682,6 +697,15 @@ def reproduce(out: Path, note: Any = None, grid: bool = True) -> dict[str, Any]:
     from slipwmr import plots_regulation as P
 
     P.fig07b_baseline_comparison(runs, Path(out) / P.FIGURES[5])
+    phases = phase_runs()
+    P.fig08_phases({"Sec. 4.1 start, 2,000 s": phases["long_run"],
+                    "start (1, 1, 1e-3), 400 s": phases["small_heading"]},
+                   Path(out) / P.PHASE_FIGURE)
+    phase_summary = {k: _phase_claim(r) for k, r in phases.items()}
+    for k, c in phase_summary.items():
+        say(f"{k}: final position error {c['final_position_error_m']:.3g} m at "
+            f"{c['t_final_s']:.0f} s, pre-manoeuvre until {c['sigma_started_at_s']} s, parked "
+            f"at {c['parked_at_s']} s")
     summary = None
     if grid:
         res = simulate_grid(grid_starts(), DEFAULT_LAW)
@@ -698,7 +722,28 @@ def reproduce(out: Path, note: Any = None, grid: bool = True) -> dict[str, Any]:
         (Path(out) / "grid.json").write_text(json.dumps({"summary": summary, "runs": res},
                                                         indent=2, default=str) + "\n")
         say(f"grid: {len(reach)} of {len(res)} starts reach the goal")
-    return {"by_law": by_law, "default_law": DEFAULT_LAW, "grid": summary}
+    return {"by_law": by_law, "default_law": DEFAULT_LAW, "grid": summary,
+            "phase_figure": P.PHASE_FIGURE, **phase_summary}
+
+
+def phase_runs() -> dict[str, RegulationRun]:
+    """The two runs that show the phases: Sec. 4.1 for 2,000 s, and (1, 1, 1e-3) for 400 s.
+
+    Returns:
+        ``{"long_run": run, "small_heading": run}`` (``corrected`` law).
+    """
+    long = Setup(sim=RegulationSim(t_final=2000.0, record_every=1000))
+    small = Setup(sim=RegulationSim(t_final=400.0, record_every=100))
+    return {"long_run": simulate_regulation(DEFAULT_LAW, Start(), long),
+            "small_heading": simulate_regulation(DEFAULT_LAW, Start(1.0, 1.0, 1e-3), small)}
+
+
+def _phase_claim(run: RegulationRun) -> dict[str, Any]:
+    m = run.metrics
+    keys = ("start", "t_final_s", "diverged", "final_position_error_m",
+            "final_heading_error_rad", "settle_time_s", "premanoeuvre", "sigma_started_at_s",
+            "parked_at_s", "max_wheel_speed_rad_s")
+    return {k: m[k] for k in keys}
 
 
 # --- CLI --------------------------------------------------------------------------------

@@ -293,3 +293,15 @@ def test_start_wraps_heading() -> None:
 def test_sim_settings_validated() -> None:
     with pytest.raises(InvalidParameterError, match="multiple"):
         replace(R.RegulationSim(), t_final=0.05)
+
+
+def test_phase_figure(runs: dict[str, R.RegulationRun], tmp_path: Path) -> None:
+    """The report's phase figure is drawn from recorded phases (pre-manoeuvre shown)."""
+    from slipwmr import plots_regulation as P
+
+    small = R.simulate_regulation("corrected", R.Start(1.0, 1.0, 1e-3),
+                                  R.Setup(sim=R.RegulationSim(t_final=30.0)))
+    assert small.metrics["premanoeuvre"] and set(np.unique(small.result["phase"])) == {0.0, 1.0}
+    path = tmp_path / P.PHASE_FIGURE
+    P.fig08_phases({"Sec. 4.1": runs["corrected"], "small heading": small}, path)
+    assert path.stat().st_size > 10_000
