@@ -26,6 +26,33 @@ Notes:
     (regulation) ``A + b B^2/D = E = 1/m`` and ``b B/D = -d`` hold identically
     (Appendix values); the analysis below uses them where they make a result
     readable and says so.
+
+    (regulation) Phases of the corrected law (ours; ``regulation_control_phased``,
+    criteria in ``regulation_phase_criteria``). The sigma-process is run only where it
+    is well posed, and stopped when it has nothing left to gain:
+
+    1. *Pre-manoeuvre* until :func:`start_margin` > 0 and :func:`turn_margin` >= 0. The
+       start margin compares the forward speed the law drives to, ``|E nu1|`` (Eq. 40;
+       ``(v1 + v2)/2 = E (z5 + z6)``), with the speed below which A1's (3,3) entry is
+       negative, ``v_H = 2 |beta|/(m k1)`` (:func:`hurwitz_speed_bound`: the paper's
+       "upper bound for the forward speed" after Eq. 39, made explicit). The turn
+       margin keeps Eq. 49's perturbation ``r2 = D w2/y1 = -(z3'/z3 + k1)`` as small as
+       from rest. The manoeuvre is Eqs. 46-47 with ``nu = [0, (k1 (z3 - phi_t) - B z4)/D]``
+       (:func:`nu_premanoeuvre`): ``w1, w2`` still decay at ``K, L`` exactly; it turns
+       the robot in place towards ``phi_t = +-pi/2`` with no ``1/z3``, and hands over
+       at ``|phi| ~ pi/4`` (~16 s + the ``w2`` lag from a small heading).
+    2. *Sigma-process* (the corrected law, unchanged). The handover cannot make ``phi``
+       cross 0 (Eq. 48 solved; :func:`phased_control`).
+    3. *Park* once :func:`park_margin` >= 0: ``|P_o| + b |phi| <= 2 |x2*|``, where
+       ``|x2*|`` (:func:`park_floor`, Eqs. 33-35 at ``G = 2/eps_v``) is the position the
+       sigma-process settles at on the ``eps_v`` plant (3.1 um). :func:`park_control`
+       brakes the momenta (Eqs. 46-47 with ``nu = 0`` at the lateral slip's own rate,
+       :func:`park_rate`); rest is an exact equilibrium for every pose and the law does
+       not read the pose, so the robot stays where it parked for ever.
+
+    Cost: none in settle time where no pre-manoeuvre is needed (the trajectory is the
+    sigma-process's until it parks at ~270 s, long after the 118.6 s settle); the
+    pre-manoeuvre costs ~18 s and hands over at ``|phi| ~ pi/4``.
 """
 
 from __future__ import annotations
