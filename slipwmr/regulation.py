@@ -349,6 +349,12 @@ def premanoeuvre_target(state: NDArray[np.float64]) -> float:
     return math.pi / 2 if state[2] >= 0 else -math.pi / 2
 
 
+def _sigma_starts_at_once(setup: Setup, state: NDArray[np.float64]) -> bool:
+    """Whether the phased law begins with the sigma-process at ``state`` (no pre-manoeuvre)."""
+    c = start_criteria(setup, state)
+    return c["start_margin"] > 0 and c["turn_margin"] >= 0
+
+
 def check_start(setup: Setup, start: Start, law: str, require_condition: bool = False
                 ) -> None:
     """Refuse starts outside what the law covers.
@@ -387,6 +393,12 @@ def check_start(setup: Setup, start: Start, law: str, require_condition: bool = 
             f"at the start; law {law!r} has no pre-manoeuvre (--law corrected has) or use "
             "--law baseline")
     if require_condition:
+        if law == "corrected" and not _sigma_starts_at_once(setup, xs):
+            raise SingularStateError(
+                f"start ({start.x0}, {start.y0}, {start.phi0}) needs the pre-manoeuvre: the "
+                "paper's condition y10 w10 >= 0 (after Eq. 51) would apply where the "
+                "sigma-process begins, which is not known before the run; drop "
+                "--require-condition to run it")
         d = start_diagnostics(setup, start, law)
         if not d["y10_w10"] >= 0:
             raise SingularStateError(
@@ -559,6 +571,12 @@ def metrics(res: Any, law: str, setup: Setup, start: Start) -> dict[str, Any]:
     sgn = math.copysign(1.0, phi[0]) if phi[0] != 0 else 1.0
     tol = 1e-9
     diverged = res.divergence is not None
+    # y10 w10 where the sigma-process begins: row 0, or after a pre-manoeuvre the first
+    # recorded row of the sigma-process
+    y10w10 = None
+    if "y1w1" in res and len(t):
+        sig = np.nonzero(np.asarray(res["phase"]) >= 1)[0] if "phase" in res else np.arange(1)
+        y10w10 = float(res["y1w1"][sig[0]]) if sig.size else None
     out: dict[str, Any] = {
         "law": law,
         "diverged": diverged,
@@ -573,8 +591,8 @@ def metrics(res: Any, law: str, setup: Setup, start: Start) -> dict[str, Any]:
         "final_wheel_speed_rad_s": float(np.max(np.abs(th[:, -1]))),
         "max_abs_slip_ratio": float(max(np.max(np.abs(res["sr1"])), np.max(np.abs(res["sr2"])))),
         "max_lateral_slip_speed_m_s": float(np.max(np.abs(res["eta_dot"]))),
-        "y10_w10": float(res["y1w1"][0]) if "y1w1" in res else None,
-        "inside_paper_condition": bool(res["y1w1"][0] >= 0) if "y1w1" in res else None,
+        "y10_w10": y10w10,
+        "inside_paper_condition": None if y10w10 is None else bool(y10w10 >= 0),
         "wall_time_s": float(res.meta.get("wall_time_s", float("nan"))),
         "steps": int(round(t[-1] / res.meta["dt_control"]) * res.meta["substeps"]),
         "t_final_s": float(t[-1]),

@@ -119,6 +119,8 @@ def test_singular_start() -> None:
     R.check_start(R.Setup(), R.Start(10.0, 0.0, 1.0), "corrected")
     with pytest.raises(SingularStateError, match="y10 w10"):
         R.check_start(R.Setup(), R.Start(1.0, -1.0, 0.3), "corrected", require_condition=True)
+    with pytest.raises(SingularStateError, match="pre-manoeuvre"):
+        R.check_start(R.Setup(), R.Start(1.0, 1.0, 1e-3), "corrected", require_condition=True)
 
 
 def _reached(o: dict[str, object]) -> bool:
