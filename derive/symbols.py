@@ -282,4 +282,17 @@ LABELS: dict[str, tuple[str, str]] = {
     "diag_b.theta": ("rad", "baseline: angle of the goal direction from the goal's x axis"),
     "diag_b.v_cmd": ("m/s", "baseline forward speed command (Aicardi et al. 1995)"),
     "diag_b.w_cmd": ("rad/s", "baseline yaw-rate command (Aicardi et al. 1995)"),
+    "start_margin": ("m/s", "phased law: v_H |z3| - |z3 E nu1|; the sigma-process may start "
+                            "iff > 0 (Eqs. 38, 40; ours)"),
+    "turn_margin": ("1/s", "phased law: k1 |z3| - |z3'|; the sigma-process may start only "
+                           "where >= 0 (Eqs. 15, 48-49; ours)"),
+    "park_margin": ("m", "phased law: 2 |x2*| - (|P_o| + b |phi|); park once >= 0 "
+                         "(Eqs. 33-35; ours)"),
+    "phase": ("1", "phase of the phased law: 0 pre-manoeuvre, 1 sigma-process, 2 park"),
+    "v_hurwitz": ("m/s", "forward-speed bound 2|beta|/(m k1) below which A1 (Eq. 38) is "
+                         "Hurwitz (ours)"),
+    "park_floor": ("m", "|x2*|: position floor of the corrected sigma-process at rest "
+                        "(Eqs. 33-35; ours)"),
+    "t_sigma_dot": ("1", "rate of the sigma-process phase clock (1 once entered, latched)"),
+    "t_park_dot": ("1", "rate of the park phase clock (1 once entered, latched)"),
 }

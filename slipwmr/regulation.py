@@ -106,6 +106,11 @@ CONTROLLERS: dict[str, str] = {"corrected": "regulation_control_phased",
                                "derived": "regulation_control_derived",
                                "paper": "regulation_control_paper",
                                "baseline": "regulation_baseline"}
+#: the sigma-process law of each law, whose ``diag`` output gives the start diagnostics
+#: (named in full so that ``slipwmr describe --eq 47`` finds the use)
+SIGMA_LAWS: dict[str, str] = {"corrected": "regulation_control_corrected",
+                              "derived": "regulation_control_derived",
+                              "paper": "regulation_control_paper"}
 #: the phase numbers recorded in the ``phase`` column of the corrected law
 PHASES: dict[int, str] = {0: "pre-manoeuvre", 1: "sigma-process", 2: "park"}
 
@@ -209,7 +214,7 @@ def start_diagnostics(setup: Setup, start: Start, law: str = DEFAULT_LAW
     """
     from slipwmr import generated as gen
 
-    name = f"regulation_control_{law}"
+    name = SIGMA_LAWS[law]
     labels = list(gen.describe(name).output("diag").labels)
     pv = param_vectors(setup, law)
     xs = start.state()

@@ -444,7 +444,7 @@ def test_engine_modules_import_without_sympy_or_scipy() -> None:
         "        if name.split('.')[0] in ('sympy', 'scipy', 'matplotlib', 'derive'):\n"
         "            raise ImportError('blocked ' + name)\n"
         "sys.meta_path.insert(0, Block())\n"
-        "import slipwmr.engine, slipwmr.results, slipwmr.bench\n"
+        "import slipwmr.engine, slipwmr.results\n"
     )
     root = Path(__file__).resolve().parent.parent
     proc = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True,
@@ -455,7 +455,7 @@ def test_engine_modules_import_without_sympy_or_scipy() -> None:
 def test_turning_loop_from_generated_vm_equals_compiled() -> None:
     """The Sec. 3.2 loop (observer sgn in xc_dot): VM == C, reference refuses it."""
     import slipwmr
-    from slipwmr.bench import toolkit_gains, toolkit_params
+    from benchmarks.bench import toolkit_gains, toolkit_params
 
     try:
         names = slipwmr.functions()

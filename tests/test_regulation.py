@@ -240,7 +240,7 @@ def test_cli_default_writes_everything(tmp_path: Path) -> None:
     assert m["law"] == "corrected" and "baseline" in m["others"]
     with (out / "trajectory.csv").open() as fh:
         header = next(csv.reader(fh))
-    assert header[:4] == ["t [s]", "x0 [m]", "y0 [m]", "phi [1]"]
+    assert header[:4] == ["t [s]", "x0 [m]", "y0 [m]", "phi [rad]"]
 
 
 def test_cli_paper_law_exits_3_and_keeps_rows(tmp_path: Path) -> None:

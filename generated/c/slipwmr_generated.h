@@ -639,6 +639,138 @@ int regulation_control_paper_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define regulation_control_paper_SZ_RES 2
 #define regulation_control_paper_SZ_IW 0
 #define regulation_control_paper_SZ_W 0
+/* regulation_control_phased: The corrected law in phases (ours): ``(th_dot, xc_dot, diag)`` in ``(x, [t_sigma, t_park])``.
+ *   paper equations: 38, 40, 41, 46, 47, 19, 20, 8
+ *   derived by derive.regulation.phased_control (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: corrected law in phases (pre-manoeuvre turn in place / sigma-process / park: momenta braked by Eqs. 46-47 with nu = 0), switched in-graph on start_margin > 0 and turn_margin >= 0, then park_margin >= 0; latched by the clocks xc
+ *   input 0 'x' (6 entries; arg[0]):
+ *     [0] x0 [m]: axle centre P_o x
+ *     [1] y0 [m]: axle centre P_o y
+ *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 1 'xc' (2 entries; arg[1]):
+ *     [0] t_sigma [s]: phase clock: time since the sigma-process phase began (0: not yet)
+ *     [1] t_park [s]: phase clock: time since the park phase began (0: not yet)
+ *   input 2 'p' (9 entries; arg[2]):
+ *     [0] m [kg]: robot mass
+ *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: half track: wheel centre to P_o
+ *     [4] d [m]: distance P_c ahead of P_o
+ *     [5] r [m]: wheel radius
+ *     [6] alpha [N]: longitudinal traction slope dF_i/dsr_i (>0)
+ *     [7] beta [N]: lateral traction slope dF_3/dsa (<0)
+ *     [8] eps_v [m/s]: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *   input 3 'gains' (5 entries; arg[3]):
+ *     [0] k1 [1/s]: heading decay rate (Eq. 32)
+ *     [1] l1 [1/s]: x2 gain (Eq. 30)
+ *     [2] l2 [1/s]: x3 gain (Eq. 30)
+ *     [3] K [1/s]: w1 decay rate (Eq. 50)
+ *     [4] L [1/s]: w2 decay rate (Eq. 51)
+ *   output 0 'th_dot' (2 entries; res[0]):
+ *     [0] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [1] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   output 1 'xc_dot' (2 entries; res[1]):
+ *     [0] t_sigma_dot [1]: rate of the sigma-process phase clock (1 once entered, latched)
+ *     [1] t_park_dot [1]: rate of the park phase clock (1 once entered, latched)
+ *   output 2 'diag' (24 entries; res[2]):
+ *     [0] z1 [m]: lateral coordinate of P_o in the body frame + d*phi
+ *     [1] z2 [m]: longitudinal coordinate of P_o in the body frame
+ *     [2] z3 [rad]: heading phi
+ *     [3] z4 [kg*m/s]: (M v)_1, lateral momentum
+ *     [4] z5 [kg*m/s]: (M v)_2
+ *     [5] z6 [kg*m/s]: (M v)_3
+ *     [6] nu1 [kg*m/s]: reduced-system input z5 + z6 (paper: v1)
+ *     [7] nu2 [kg*m/s]: reduced-system input z5 - z6 (paper: v2)
+ *     [8] w1 [kg*m/s]: error z5 + z6 - nu1(z)
+ *     [9] w2 [kg*m/s]: error z5 - z6 - nu2(z)
+ *     [10] s1 [N]: s1 = d nu1/dt along Eqs. 13-18 (after Eq. 47)
+ *     [11] s2 [N]: s2 = d nu2/dt along Eqs. 13-18 (after Eq. 47)
+ *     [12] u1 [N]: z5_dot (Eq. 17) in Sec. 3.1; F1 - F2 in Sec. 3.2
+ *     [13] u2 [N]: z6_dot (Eq. 18) in Sec. 3.1; F1 + F2 in Sec. 3.2
+ *     [14] F1_cmd [N]: traction the regulation law asks of wheel 1 (Wheel 1 is the right wheel)
+ *     [15] F2_cmd [N]: traction the regulation law asks of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [16] G_gamma [s/m]: 1/|v1| + 1/|v2| = |gamma1|^-1 + |gamma2|^-1 (Eqs. 35-39)
+ *     [17] x3 [m]: sigma-process: z1/z3
+ *     [18] x4 [kg*m/s]: sigma-process: z4/z3
+ *     [19] y1w1 [kg*m/s]: product y1 w1 (sigma-process coupling of w1 into x4)
+ *     [20] start_margin [m/s]: phased law: v_H |z3| - |z3 E nu1|; the sigma-process may start iff > 0 (Eqs. 38, 40; ours)
+ *     [21] turn_margin [1/s]: phased law: k1 |z3| - |z3'|; the sigma-process may start only where >= 0 (Eqs. 15, 48-49; ours)
+ *     [22] park_margin [m]: phased law: 2 |x2*| - (|P_o| + b |phi|); park once >= 0 (Eqs. 33-35; ours)
+ *     [23] phase [1]: phase of the phased law: 0 pre-manoeuvre, 1 sigma-process, 2 park
+ */
+int regulation_control_phased(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int regulation_control_phased_checkout(void);
+void regulation_control_phased_release(int mem);
+void regulation_control_phased_incref(void);
+void regulation_control_phased_decref(void);
+casadi_int regulation_control_phased_n_in(void);
+casadi_int regulation_control_phased_n_out(void);
+casadi_real regulation_control_phased_default_in(casadi_int i);
+const char* regulation_control_phased_name_in(casadi_int i);
+const char* regulation_control_phased_name_out(casadi_int i);
+const casadi_int* regulation_control_phased_sparsity_in(casadi_int i);
+const casadi_int* regulation_control_phased_sparsity_out(casadi_int i);
+int regulation_control_phased_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int regulation_control_phased_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define regulation_control_phased_SZ_ARG 4
+#define regulation_control_phased_SZ_RES 3
+#define regulation_control_phased_SZ_IW 0
+#define regulation_control_phased_SZ_W 0
+/* regulation_phase_criteria: ``[start_margin, turn_margin, park_margin, v_H, |x2*|]`` in the design state.
+ *   paper equations: 38, 40, 33, 34, 35
+ *   derived by derive.regulation.phase_criteria (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: the phase-switch criteria of regulation_control_phased
+ *   input 0 'x' (6 entries; arg[0]):
+ *     [0] x0 [m]: axle centre P_o x
+ *     [1] y0 [m]: axle centre P_o y
+ *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 1 'p' (9 entries; arg[1]):
+ *     [0] m [kg]: robot mass
+ *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: half track: wheel centre to P_o
+ *     [4] d [m]: distance P_c ahead of P_o
+ *     [5] r [m]: wheel radius
+ *     [6] alpha [N]: longitudinal traction slope dF_i/dsr_i (>0)
+ *     [7] beta [N]: lateral traction slope dF_3/dsa (<0)
+ *     [8] eps_v [m/s]: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *   input 2 'gains' (5 entries; arg[2]):
+ *     [0] k1 [1/s]: heading decay rate (Eq. 32)
+ *     [1] l1 [1/s]: x2 gain (Eq. 30)
+ *     [2] l2 [1/s]: x3 gain (Eq. 30)
+ *     [3] K [1/s]: w1 decay rate (Eq. 50)
+ *     [4] L [1/s]: w2 decay rate (Eq. 51)
+ *   output 0 'criteria' (5 entries; res[0]):
+ *     [0] start_margin [m/s]: phased law: v_H |z3| - |z3 E nu1|; the sigma-process may start iff > 0 (Eqs. 38, 40; ours)
+ *     [1] turn_margin [1/s]: phased law: k1 |z3| - |z3'|; the sigma-process may start only where >= 0 (Eqs. 15, 48-49; ours)
+ *     [2] park_margin [m]: phased law: 2 |x2*| - (|P_o| + b |phi|); park once >= 0 (Eqs. 33-35; ours)
+ *     [3] v_hurwitz [m/s]: forward-speed bound 2|beta|/(m k1) below which A1 (Eq. 38) is Hurwitz (ours)
+ *     [4] park_floor [m]: |x2*|: position floor of the corrected sigma-process at rest (Eqs. 33-35; ours)
+ */
+int regulation_phase_criteria(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int regulation_phase_criteria_checkout(void);
+void regulation_phase_criteria_release(int mem);
+void regulation_phase_criteria_incref(void);
+void regulation_phase_criteria_decref(void);
+casadi_int regulation_phase_criteria_n_in(void);
+casadi_int regulation_phase_criteria_n_out(void);
+casadi_real regulation_phase_criteria_default_in(casadi_int i);
+const char* regulation_phase_criteria_name_in(casadi_int i);
+const char* regulation_phase_criteria_name_out(casadi_int i);
+const casadi_int* regulation_phase_criteria_sparsity_in(casadi_int i);
+const casadi_int* regulation_phase_criteria_sparsity_out(casadi_int i);
+int regulation_phase_criteria_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int regulation_phase_criteria_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define regulation_phase_criteria_SZ_ARG 3
+#define regulation_phase_criteria_SZ_RES 1
+#define regulation_phase_criteria_SZ_IW 0
+#define regulation_phase_criteria_SZ_W 0
 /* regulation_sigma: Eq. 25: ``[y1, x2, x3, x4] = [z3, z2, z1/z3, z4/z3]`` (undefined on ``z3 = 0``).
  *   paper equations: 25
  *   derived by derive.regulation.sigma_of_z_eq25 (derive/); Do NOT modify by hand: run `make derive`.
