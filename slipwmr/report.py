@@ -148,6 +148,11 @@ CAPTIONS: dict[str, FigureInfo] = {
         "pure-rolling baseline; dotted: the 1 cm / 0.01 rad settle band",
         "a straight line in the |φ| panel is exponential decay (its slope is the rate, "
         "k1 by Eq. 32); a curve that levels off above the band never reaches the goal"),
+    "fig08_phases": FigureInfo(
+        "The phased corrected law (ours) on two runs: distance |P_o| and |φ| on a log scale, "
+        "shaded by phase (pre-manoeuvre, σ-process, park); dotted: the 1 cm / 0.01 rad band",
+        "the top row staying flat after 'park' to 2,000 s (a parked robot stays parked) and "
+        "the bottom row turning in place first from φ0 = 1e-3, then following the σ-process"),
     "fig08_trajectory": FigureInfo(
         "Path of the centre of mass during the turn, with the dashed circle of the "
         "tightest radius the tyres allow, m v²/F3_peak",
@@ -320,6 +325,44 @@ def regulation_claims(by_law: Mapping[str, Metrics], default_law: str,
                    f"{grid['outside_paper_condition']} of them outside y10 w10 >= 0)",
             verdict=HOLDS if grid["reached"] == grid["starts"] else FAILS,
             evidence="regulation/grid.json", part="regulation"))
+    return rows
+
+
+def phase_claims(long_run: Metrics | None, small_heading: Metrics | None) -> list[Claim]:
+    """Claims of the phased corrected law (ours): parked for ever, small headings.
+
+    Args:
+        long_run: summary of the Sec. 4.1 start over 2,000 s (``regulation.reproduce``).
+        small_heading: summary of the start (1, 1, 1e-3).
+    """
+    def ok(m: Metrics) -> bool:
+        return (not m.get("diverged", True) and m.get("final_position_error_m") is not None
+                and m["final_position_error_m"] <= 0.01
+                and m.get("final_heading_error_rad", 1.0) <= 0.01)
+
+    fig = ("regulation/fig08_phases.png",)
+    rows = []
+    if long_run is not None:
+        rows.append(Claim(
+            claim="(ours) A parked robot stays parked: Sec. 4.1 start, 2,000 s",
+            section="beyond the paper (σ-process divides by z3 = φ → 0)",
+            result=f"final |P_o| {_fmt(long_run.get('final_position_error_m'), 'm')}, |φ| "
+                   f"{_fmt(long_run.get('final_heading_error_rad'), 'rad')}, parked at "
+                   f"{_fmt(long_run.get('parked_at_s'), 's')}",
+            verdict=HOLDS if ok(long_run) else FAILS,
+            evidence="regulation.phase_runs(); regulation_control_phased", part="regulation",
+            figures=fig))
+    if small_heading is not None:
+        rows.append(Claim(
+            claim="(ours) Small headings: a pre-manoeuvre, then the σ-process",
+            section="beyond the paper (the σ-process cannot start at z3 ≈ 0)",
+            result=f"turned in place for {_fmt(small_heading.get('sigma_started_at_s'), 's')}, "
+                   f"settled at {_fmt(small_heading.get('settle_time_s'), 's')}, final |P_o| "
+                   f"{_fmt(small_heading.get('final_position_error_m'), 'm')}",
+            verdict=HOLDS if ok(small_heading) and small_heading.get("premanoeuvre")
+            else FAILS,
+            evidence="regulation.phase_runs(); regulation_phase_criteria", part="regulation",
+            figures=fig))
     return rows
 
 

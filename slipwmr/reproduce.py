@@ -96,6 +96,7 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
     prog.start("report")
     rows = [*report.paper_check_claim(items),
             *report.regulation_claims(reg["by_law"], reg["default_law"], reg.get("grid")),
+            *report.phase_claims(reg.get("long_run"), reg.get("small_heading")),
             *report.turning_claims(turn["main"], turn.get("grid"), turn.get("speed_law_paper"))]
     figures = report.figure_files(out)
     md, page = report.write(out, rows, figures, errata)

@@ -558,47 +558,29 @@ def test_parameters_by_entry_label() -> None:
     np.testing.assert_array_equal(runs[0].table(), a.table())
 
 
-def test_port_docs_from_the_manifest_reach_the_result_meta(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    """``PortInfo.docs`` (when the manifest has it) becomes ``loop.docs`` and meta["docs"]."""
-    import dataclasses
-
+def test_port_docs_from_the_manifest_reach_the_result_meta() -> None:
+    """The manifest's per-entry meanings (``PortInfo.docs``) become ``loop.docs`` and meta["docs"]."""
     import slipwmr
     from slipwmr import generated as gen
 
-    if "model_full_rhs" not in slipwmr.functions():
-        pytest.skip("generated/model_full_rhs not emitted yet")
-    real = gen.describe
-
-    @dataclasses.dataclass(frozen=True)
-    class DocPort(gen.PortInfo):
-        docs: tuple[str, ...] = ()
-
-    def with_docs(name: str, directory: object = None) -> gen.FunctionInfo:
-        info = real(name, directory)  # type: ignore[arg-type]
-
-        def doc(ps: tuple[gen.PortInfo, ...]) -> tuple[DocPort, ...]:
-            return tuple(DocPort(**dataclasses.asdict(q),
-                                 docs=tuple(f"meaning of {lb}" for lb in q.labels)) for q in ps)
-
-        return dataclasses.replace(info, inputs=doc(info.inputs), outputs=doc(info.outputs))
-
-    monkeypatch.setattr(gen, "describe", with_docs)
+    info = gen.describe("model_full_rhs")
     x, tau = ca.SX.sym("x", 8), ca.SX.sym("tau", 2)
     hold = ca.Function("hold", [x, tau], [tau], ["x", "tau"], ["u"])
     loop = ClosedLoop.from_generated("model_full_rhs", hold, signals="model_full_forces")
     first = loop.labels["x"][0]
-    assert loop.docs["x"][0] == f"meaning of {first}" and len(loop.docs["sig"]) == loop.nsig
-    assert loop.docs["p"][0].startswith("meaning of")
+    assert loop.docs["x"] == info.input("x").docs and all(loop.docs["x"])
+    assert len(loop.docs["sig"]) == loop.nsig
+    assert loop.docs["p"] == info.input("p").docs
+    assert "right wheel" in " ".join(loop.docs["x"])  # wheel 1 is the right wheel
     p = {lb: 1.0 for lb in loop.param_labels["p"]}
     res = simulate(loop, [0.0] * 8, None, {"p": p, "tau": [0.0, 0.0]}, 0.01, 1e-3, 1,
                    backend="vm")
-    assert res.meta["docs"][first] == f"meaning of {first}"
+    assert res.meta["docs"][first] == info.input("x").docs[0]
     assert set(res.meta["docs"]) == set(res.columns) - {"t"}
     # an overridden group has no manifest meanings any more
     lp2 = ClosedLoop.from_generated("model_full_rhs", hold, labels={"u": ["a", "b"]})
     assert "u" not in lp2.docs and "x" in lp2.docs
+    assert slipwmr.describe("model_full_rhs").inputs == info.inputs
 
 
 def test_the_module_docstring_example_runs(tmp_path: Path,
