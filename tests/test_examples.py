@@ -117,7 +117,14 @@ def test_batch_table_writes_100_runs(tmp_path: Path) -> None:
     assert runs["x0_0 [m]"].between(-2, 2).all() and runs["y0_0 [m]"].between(-2, 2).all()
     ok = ~runs["diverged []"].astype(bool)
     assert ok.sum() >= 90  # the corrected law from random starts at rest
-    assert (runs.loc[ok, phif].abs() < runs.loc[ok, phi].abs()).all()  # headings decay
+    # the phased corrected law: runs in the sigma-process from t = 0 see their heading decay;
+    # the few that start with the pre-manoeuvre turn in place towards +-pi/2 first
+    sigma = ok & np.isclose(runs["t_sigma_final [s]"], runs["t_end [s]"])
+    assert sigma.sum() >= 80
+    assert (runs.loc[sigma, phif].abs() < runs.loc[sigma, phi].abs()).all()  # headings decay
+    turning = ok & runs["phase_final [1]"].eq(0)
+    assert ((runs.loc[turning, phif].abs() - math.pi / 2).abs()
+            < (runs.loc[turning, phi].abs() - math.pi / 2).abs()).all()
     assert runs.loc[ok, "t_end [s]"].eq(2.0).all()
     first = samples.loc[0]
     assert first["x0 [m]"].iloc[0] == runs.loc[0, "x0_0 [m]"]
