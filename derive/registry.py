@@ -22,6 +22,7 @@ MODULES: tuple[str, ...] = (
     "derive.regulation",
     "derive.turning",
     "derive.observer",
+    "derive.robot",
 )
 _NAME_RE = re.compile(r"^[a-z][a-z0-9]*_[a-z0-9][a-z0-9_]*$")
 

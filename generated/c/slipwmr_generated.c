@@ -48,6 +48,12 @@ extern "C" {
 #define casadi_f21 CASADI_PREFIX(f21)
 #define casadi_f22 CASADI_PREFIX(f22)
 #define casadi_f23 CASADI_PREFIX(f23)
+#define casadi_f24 CASADI_PREFIX(f24)
+#define casadi_f25 CASADI_PREFIX(f25)
+#define casadi_f26 CASADI_PREFIX(f26)
+#define casadi_f27 CASADI_PREFIX(f27)
+#define casadi_f28 CASADI_PREFIX(f28)
+#define casadi_f29 CASADI_PREFIX(f29)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
@@ -55,12 +61,14 @@ extern "C" {
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_f9 CASADI_PREFIX(f9)
+#define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s11 CASADI_PREFIX(s11)
+#define casadi_s12 CASADI_PREFIX(s12)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -91,6 +99,15 @@ casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
 
+casadi_real casadi_fmax(casadi_real x, casadi_real y) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>y ? x : y;
+#else
+  return fmax(x, y);
+#endif
+}
+
 casadi_real casadi_fmin(casadi_real x, casadi_real y) {
 /* Pre-c99 compatibility */
 #if __STDC_VERSION__ < 199901L
@@ -100,12 +117,12 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) {
 #endif
 }
 
-casadi_real casadi_fmax(casadi_real x, casadi_real y) {
+casadi_real casadi_fabs(casadi_real x) {
 /* Pre-c99 compatibility */
 #if __STDC_VERSION__ < 199901L
-  return x>y ? x : y;
+  return x>0 ? x : -x;
 #else
-  return fmax(x, y);
+  return fabs(x);
 #endif
 }
 
@@ -127,9 +144,10 @@ static const casadi_int casadi_s5[3] = {1, 1, 1};
 static const casadi_int casadi_s6[3] = {4, 1, 1};
 static const casadi_int casadi_s7[3] = {5, 1, 1};
 static const casadi_int casadi_s8[3] = {20, 1, 1};
-static const casadi_int casadi_s9[3] = {3, 1, 1};
-static const casadi_int casadi_s10[3] = {10, 1, 1};
-static const casadi_int casadi_s11[3] = {19, 1, 1};
+static const casadi_int casadi_s9[3] = {7, 1, 1};
+static const casadi_int casadi_s10[3] = {3, 1, 1};
+static const casadi_int casadi_s11[3] = {10, 1, 1};
+static const casadi_int casadi_s12[3] = {19, 1, 1};
 
 /* model_design_forces:(x[6],u[2],p[9])->(forces[6]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -3341,8 +3359,885 @@ CASADI_SYMBOL_EXPORT int regulation_zdot_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-/* turning_controller:(x[8],xc[3],p[15],gains[9])->(u[2]) */
+/* robot_encoder:(th[2],q_prev[2],p[2])->(q[2],w_hat[2]) */
 static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
+  a0=1.5915494309189535e-01;
+  a1=arg[0]? arg[0][0] : 0;
+  a2=arg[2]? arg[2][0] : 0;
+  a1=(a1*a2);
+  a3=(a0*a1);
+  a4=-1.5915494309189535e-01;
+  a5=3.1415926535897931e+00;
+  a6=sin(a1);
+  a6=(-a6);
+  a1=cos(a1);
+  a1=(-a1);
+  a6=atan2(a6,a1);
+  a6=(a5+a6);
+  a6=(a4*a6);
+  a3=(a3+a6);
+  a6=6.2831853071795862e+00;
+  a1=(a6/a2);
+  a7=(a3*a1);
+  if (res[0]!=0) res[0][0]=a7;
+  a7=arg[0]? arg[0][1] : 0;
+  a7=(a7*a2);
+  a0=(a0*a7);
+  a8=sin(a7);
+  a8=(-a8);
+  a7=cos(a7);
+  a7=(-a7);
+  a8=atan2(a8,a7);
+  a5=(a5+a8);
+  a4=(a4*a5);
+  a0=(a0+a4);
+  a1=(a1*a0);
+  if (res[0]!=0) res[0][1]=a1;
+  a3=(a6*a3);
+  a3=(a3/a2);
+  a1=arg[1]? arg[1][0] : 0;
+  a3=(a3-a1);
+  a1=arg[2]? arg[2][1] : 0;
+  a3=(a3/a1);
+  if (res[1]!=0) res[1][0]=a3;
+  a6=(a6/a2);
+  a6=(a6*a0);
+  a0=arg[1]? arg[1][1] : 0;
+  a6=(a6-a0);
+  a6=(a6/a1);
+  if (res[1]!=0) res[1][1]=a6;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_encoder(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f16(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_encoder_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_encoder_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_encoder_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_encoder_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_encoder_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_encoder_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_encoder_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_encoder_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "th";
+    case 1: return "q_prev";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_encoder_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "w_hat";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_encoder_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_encoder_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_encoder_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_imu:(x[8],u[2],p[15],p_imu[7],n[3])->(imu[3]) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29;
+  a00=arg[3]? arg[3][2] : 0;
+  a01=arg[2]? arg[2][3] : 0;
+  a02=(1./a01);
+  a03=2.;
+  a02=(a02/a03);
+  a04=arg[0]? arg[0][4] : 0;
+  a05=arg[0]? arg[0][5] : 0;
+  a06=(a04-a05);
+  a06=(a02*a06);
+  a00=(a00+a06);
+  a06=arg[4]? arg[4][0] : 0;
+  a07=arg[3]? arg[3][3] : 0;
+  a06=(a06*a07);
+  a00=(a00+a06);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[2]? arg[2][7] : 0;
+  a06=arg[2]? arg[2][8] : 0;
+  a07=casadi_sq(a04);
+  a08=arg[2]? arg[2][14] : 0;
+  a08=casadi_sq(a08);
+  a09=(a07+a08);
+  a09=sqrt(a09);
+  a09=(a06/a09);
+  a10=arg[0]? arg[0][6] : 0;
+  a10=(a09*a10);
+  a11=arg[2]? arg[2][5] : 0;
+  a10=(a10*a11);
+  a09=(a09*a04);
+  a12=(a10-a09);
+  a13=arg[2]? arg[2][9] : 0;
+  a09=(a13*a09);
+  a09=(a12+a09);
+  a12=atan(a12);
+  a12=(a13*a12);
+  a09=(a09+a12);
+  a10=(a13*a10);
+  a09=(a09-a10);
+  a09=atan(a09);
+  a09=(a00*a09);
+  a09=sin(a09);
+  a10=arg[2]? arg[2][6] : 0;
+  a12=arg[2]? arg[2][0] : 0;
+  a14=(a10/a12);
+  a15=(a09*a14);
+  a16=4.;
+  a07=(a07/a16);
+  a17=arg[2]? arg[2][4] : 0;
+  a18=casadi_sq(a01);
+  a19=(a17/a18);
+  a20=(a07*a19);
+  a15=(a15+a20);
+  a20=casadi_sq(a05);
+  a16=(a20/a16);
+  a21=(a16*a19);
+  a15=(a15+a21);
+  a20=(a08+a20);
+  a20=sqrt(a20);
+  a06=(a06/a20);
+  a20=arg[0]? arg[0][7] : 0;
+  a20=(a06*a20);
+  a20=(a20*a11);
+  a06=(a06*a05);
+  a11=(a20-a06);
+  a06=(a13*a06);
+  a06=(a11+a06);
+  a11=atan(a11);
+  a11=(a13*a11);
+  a06=(a06+a11);
+  a13=(a13*a20);
+  a06=(a06-a13);
+  a06=atan(a06);
+  a00=(a00*a06);
+  a00=sin(a00);
+  a14=(a14*a00);
+  a15=(a15+a14);
+  a14=(a04*a05);
+  a14=(a14/a03);
+  a19=(a14*a19);
+  a15=(a15-a19);
+  a19=arg[3]? arg[3][4] : 0;
+  a19=(a15+a19);
+  a06=arg[3]? arg[3][0] : 0;
+  a13=(a06/a18);
+  a20=(a14*a13);
+  a19=(a19+a20);
+  a20=arg[2]? arg[2][1] : 0;
+  a11=(a10/a20);
+  a21=(a11*a18);
+  a22=(a21*a00);
+  a23=arg[0]? arg[0][3] : 0;
+  a24=(a02*a23);
+  a25=(a24*a04);
+  a15=(a15+a25);
+  a24=(a24*a05);
+  a15=(a15-a24);
+  a24=(a22+a15);
+  a21=(a21*a09);
+  a24=(a24-a21);
+  a25=arg[2]? arg[2][10] : 0;
+  a26=arg[2]? arg[2][11] : 0;
+  a27=arg[2]? arg[2][12] : 0;
+  a08=(a08+a14);
+  a08=(a08+a07);
+  a08=(a08+a16);
+  a08=sqrt(a08);
+  a23=(a23/a08);
+  a23=atan(a23);
+  a27=(a27*a23);
+  a23=arg[2]? arg[2][13] : 0;
+  a08=atan(a27);
+  a08=(a23*a08);
+  a08=(a27+a08);
+  a23=(a23*a27);
+  a08=(a08-a23);
+  a08=atan(a08);
+  a26=(a26*a08);
+  a26=sin(a26);
+  a25=(a25*a26);
+  a26=(a25/a20);
+  a08=(a01*a17);
+  a23=(a26*a08);
+  a24=(a24-a23);
+  a27=arg[3]? arg[3][1] : 0;
+  a14=(a02*a27);
+  a28=(a24*a14);
+  a19=(a19+a28);
+  a28=arg[4]? arg[4][1] : 0;
+  a29=arg[3]? arg[3][6] : 0;
+  a28=(a28*a29);
+  a19=(a19+a28);
+  a28=(a07*a13);
+  a19=(a19-a28);
+  a13=(a16*a13);
+  a19=(a19-a13);
+  a21=(a21+a23);
+  a21=(a21+a15);
+  a21=(a21-a22);
+  a14=(a14*a21);
+  a19=(a19-a14);
+  if (res[0]!=0) res[0][1]=a19;
+  a19=arg[3]? arg[3][5] : 0;
+  a14=arg[4]? arg[4][2] : 0;
+  a14=(a14*a29);
+  a19=(a19+a14);
+  a14=(a27/a18);
+  a07=(a07*a14);
+  a19=(a19-a07);
+  a16=(a16*a14);
+  a19=(a19-a16);
+  a25=(a25/a12);
+  a19=(a19-a25);
+  a25=casadi_sq(a17);
+  a26=(a26*a25);
+  a19=(a19-a26);
+  a21=(a21/a01);
+  a21=(a21*a06);
+  a21=(a21/a03);
+  a19=(a19+a21);
+  a02=(a02*a24);
+  a02=(a02*a06);
+  a19=(a19-a02);
+  a11=(a11*a09);
+  a11=(a11*a08);
+  a19=(a19-a11);
+  a27=(a27/a18);
+  a27=(a27*a04);
+  a27=(a27*a05);
+  a27=(a27/a03);
+  a19=(a19+a27);
+  a10=(a10/a20);
+  a10=(a10*a00);
+  a10=(a10*a01);
+  a10=(a10*a17);
+  a19=(a19+a10);
+  if (res[0]!=0) res[0][2]=a19;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f17(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_imu_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_imu_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_imu_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_imu_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_imu_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_imu_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_imu_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_imu_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "u";
+    case 2: return "p";
+    case 3: return "p_imu";
+    case 4: return "n";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_imu_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "imu";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_imu_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s1;
+    case 2: return casadi_s4;
+    case 3: return casadi_s9;
+    case 4: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_imu_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_imu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_mocap:(x[3],p[2],n[3])->(pose[3]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=arg[2]? arg[2][0] : 0;
+  a2=arg[1]? arg[1][0] : 0;
+  a1=(a1*a2);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][0]=a0;
+  a0=arg[0]? arg[0][1] : 0;
+  a1=arg[2]? arg[2][1] : 0;
+  a1=(a1*a2);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][1]=a0;
+  a0=arg[0]? arg[0][2] : 0;
+  a1=arg[2]? arg[2][2] : 0;
+  a2=arg[1]? arg[1][1] : 0;
+  a1=(a1*a2);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][2]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_mocap(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f18(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_mocap_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_mocap_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_mocap_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_mocap_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_mocap_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_mocap_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_mocap_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_mocap_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    case 2: return "n";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_mocap_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_mocap_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s1;
+    case 2: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_mocap_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_mocap_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_servo:(w_cmd[2],w_meas[2],xs[4],p_servo[6])->(tau[2],xs_next[4]) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13;
+  a00=arg[2]? arg[2][2] : 0;
+  a01=arg[3]? arg[3][5] : 0;
+  a02=arg[3]? arg[3][4] : 0;
+  a02=(a02+a01);
+  a02=(a01/a02);
+  a03=arg[3]? arg[3][2] : 0;
+  a04=(-a03);
+  a05=arg[3]? arg[3][3] : 0;
+  a06=(-a05);
+  a07=arg[0]? arg[0][0] : 0;
+  a07=casadi_fmax(a06,a07);
+  a07=casadi_fmin(a05,a07);
+  a08=arg[1]? arg[1][0] : 0;
+  a07=(a07-a08);
+  a08=arg[3]? arg[3][0] : 0;
+  a09=(a07*a08);
+  a10=arg[2]? arg[2][0] : 0;
+  a11=arg[3]? arg[3][1] : 0;
+  a12=(a10*a11);
+  a09=(a09+a12);
+  a12=casadi_fmax(a04,a09);
+  a12=casadi_fmin(a03,a12);
+  a12=(a12-a00);
+  a12=(a02*a12);
+  a00=(a00+a12);
+  if (res[0]!=0) res[0][0]=a00;
+  a12=arg[2]? arg[2][3] : 0;
+  a13=arg[0]? arg[0][1] : 0;
+  a06=casadi_fmax(a06,a13);
+  a05=casadi_fmin(a05,a06);
+  a06=arg[1]? arg[1][1] : 0;
+  a05=(a05-a06);
+  a08=(a05*a08);
+  a06=arg[2]? arg[2][1] : 0;
+  a11=(a06*a11);
+  a08=(a08+a11);
+  a04=casadi_fmax(a04,a08);
+  a04=casadi_fmin(a03,a04);
+  a04=(a04-a12);
+  a02=(a02*a04);
+  a12=(a12+a02);
+  if (res[0]!=0) res[0][1]=a12;
+  a02=casadi_fabs(a09);
+  a02=(a03<=a02);
+  a04=0.;
+  a09=(a07*a09);
+  a09=(a04<a09);
+  a02=(a02&&a09);
+  a09=(a02?a10:0);
+  a02=(!a02);
+  a07=(a07*a01);
+  a10=(a10+a07);
+  a02=(a02?a10:0);
+  a09=(a09+a02);
+  if (res[1]!=0) res[1][0]=a09;
+  a09=casadi_fabs(a08);
+  a03=(a03<=a09);
+  a08=(a05*a08);
+  a04=(a04<a08);
+  a03=(a03&&a04);
+  a04=(a03?a06:0);
+  a03=(!a03);
+  a05=(a05*a01);
+  a06=(a06+a05);
+  a03=(a03?a06:0);
+  a04=(a04+a03);
+  if (res[1]!=0) res[1][1]=a04;
+  if (res[1]!=0) res[1][2]=a00;
+  if (res[1]!=0) res[1][3]=a12;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_servo_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_servo_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_servo_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_servo_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_servo_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_servo_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_servo_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_servo_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "w_cmd";
+    case 1: return "w_meas";
+    case 2: return "xs";
+    case 3: return "p_servo";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_servo_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "tau";
+    case 1: return "xs_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_servo_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    case 2: return casadi_s6;
+    case 3: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_servo_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_servo_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_servo_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_servo_margins:(p[4])->(margins[4]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
+  a00=arg[0]? arg[0][2] : 0;
+  a01=casadi_sq(a00);
+  a02=arg[0]? arg[0][3] : 0;
+  a03=(a01/a02);
+  a04=arg[0]? arg[0][1] : 0;
+  a03=(a03*a04);
+  if (res[0]!=0) res[0][0]=a03;
+  a05=4.;
+  if (res[0]!=0) res[0][1]=a05;
+  a06=1.;
+  a07=-5.0000000000000000e-01;
+  a08=(a00/a02);
+  a07=(a07*a08);
+  a09=(a00*a04);
+  a10=arg[0]? arg[0][0] : 0;
+  a09=(a09-a10);
+  a09=casadi_fabs(a09);
+  a07=(a07*a09);
+  a07=(a06+a07);
+  if (res[0]!=0) res[0][2]=a07;
+  a02=casadi_sq(a02);
+  a07=(1./a02);
+  a07=(a07/a05);
+  a01=(a01*a07);
+  a05=casadi_sq(a10);
+  a01=(a01*a05);
+  a05=(a06-a01);
+  a06=(a06+a01);
+  a01=1.5000000000000000e+00;
+  a01=(a01*a03);
+  a06=(a06+a01);
+  a08=(a08*a10);
+  a06=(a06-a08);
+  a08=casadi_sq(a00);
+  a08=(a00*a08);
+  a01=(a08*a07);
+  a01=(a01*a04);
+  a01=(a01*a10);
+  a06=(a06-a01);
+  a06=casadi_fabs(a06);
+  a05=(a05-a06);
+  a00=casadi_sq(a00);
+  a00=casadi_sq(a00);
+  a07=(a07*a00);
+  a00=casadi_sq(a04);
+  a07=(a07*a00);
+  a05=(a05-a07);
+  a08=(a08/a02);
+  a08=(a08*a04);
+  a08=(a08*a10);
+  a10=2.;
+  a08=(a08/a10);
+  a05=(a05+a08);
+  if (res[0]!=0) res[0][3]=a05;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_servo_margins(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f20(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_servo_margins_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_servo_margins_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_servo_margins_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_servo_margins_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_servo_margins_n_in(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_servo_margins_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_servo_margins_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_servo_margins_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_servo_margins_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "margins";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_servo_margins_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_servo_margins_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_servo_margins_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 1;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_servo_margins_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_traction:(p[8])->(slopes[2]) */
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=arg[0]? arg[0][1] : 0;
+  a0=(a0*a1);
+  a1=arg[0]? arg[0][2] : 0;
+  a0=(a0*a1);
+  if (res[0]!=0) res[0][0]=a0;
+  a0=-5.0000000000000000e-01;
+  a1=arg[0]? arg[0][4] : 0;
+  a0=(a0*a1);
+  a1=arg[0]? arg[0][5] : 0;
+  a0=(a0*a1);
+  a1=arg[0]? arg[0][6] : 0;
+  a0=(a0*a1);
+  if (res[0]!=0) res[0][1]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_traction(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f21(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_traction_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_traction_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_traction_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_traction_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_traction_n_in(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_traction_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_traction_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_traction_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_traction_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "slopes";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_traction_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_traction_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_traction_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 1;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_traction_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* turning_controller:(x[8],xc[3],p[15],gains[9])->(u[2]) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3545,7 +4440,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_checkout(void) {
@@ -3592,7 +4487,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -3623,7 +4518,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* turning_controller_dynamics:(x[8],xc[3],u[2],p[15],gains[9])->(xc_dot[3]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[4]? arg[4][0] : 0;
@@ -3675,7 +4570,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics_checkout(void) {
@@ -3723,7 +4618,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_dynamics_name_out(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s1;
     case 3: return casadi_s4;
     case 4: return casadi_s2;
@@ -3733,7 +4628,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_in(c
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
+    case 0: return casadi_s10;
     default: return 0;
   }
 }
@@ -3755,7 +4650,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_dynamics_work_bytes(casadi_int *sz_a
 }
 
 /* turning_controller_eq66_printed:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3955,7 +4850,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_checkout(void) {
@@ -4002,7 +4897,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_eq66_printed_name_out(casadi
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_eq66_printed_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -4033,7 +4928,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_work_bytes(casadi_int *
 }
 
 /* turning_laws:(x[8],xc[3],p[15],gains[9])->(laws[10]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4200,7 +5095,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws_checkout(void) {
@@ -4247,7 +5142,7 @@ CASADI_SYMBOL_EXPORT const char* turning_laws_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -4256,7 +5151,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -4278,7 +5173,7 @@ CASADI_SYMBOL_EXPORT int turning_laws_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* turning_pure_rolling:(x[8],p[15],gains_pr[3])->(u[2]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[2]? arg[2][2] : 0;
@@ -4303,7 +5198,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling_checkout(void) {
@@ -4350,7 +5245,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_pure_rolling_sparsity_in(casadi_i
   switch (i) {
     case 0: return casadi_s3;
     case 1: return casadi_s4;
-    case 2: return casadi_s9;
+    case 2: return casadi_s10;
     default: return 0;
   }
 }
@@ -4379,7 +5274,7 @@ CASADI_SYMBOL_EXPORT int turning_pure_rolling_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_sa_regulator:(x[8],xc[3],p[15],gains[9],gains_ref[2])->(u[2]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4576,7 +5471,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator_checkout(void) {
@@ -4624,7 +5519,7 @@ CASADI_SYMBOL_EXPORT const char* turning_sa_regulator_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_sa_regulator_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     case 4: return casadi_s1;
@@ -4656,7 +5551,7 @@ CASADI_SYMBOL_EXPORT int turning_sa_regulator_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_signals:(x[8],xc[3],u[2],p[15],gains[9])->(sig[19]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4902,7 +5797,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals_checkout(void) {
@@ -4950,7 +5845,7 @@ CASADI_SYMBOL_EXPORT const char* turning_signals_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s1;
     case 3: return casadi_s4;
     case 4: return casadi_s2;
@@ -4960,7 +5855,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
+    case 0: return casadi_s12;
     default: return 0;
   }
 }
@@ -4982,7 +5877,7 @@ CASADI_SYMBOL_EXPORT int turning_signals_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* turning_tyre:(slip[2],p[15])->(tyre[4]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -5055,7 +5950,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre_checkout(void) {

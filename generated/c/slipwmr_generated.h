@@ -305,6 +305,114 @@ int regulation_zdot_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define regulation_zdot_SZ_RES 1
 #define regulation_zdot_SZ_IW 0
 #define regulation_zdot_SZ_W 0
+int robot_encoder(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_encoder_checkout(void);
+void robot_encoder_release(int mem);
+void robot_encoder_incref(void);
+void robot_encoder_decref(void);
+casadi_int robot_encoder_n_in(void);
+casadi_int robot_encoder_n_out(void);
+casadi_real robot_encoder_default_in(casadi_int i);
+const char* robot_encoder_name_in(casadi_int i);
+const char* robot_encoder_name_out(casadi_int i);
+const casadi_int* robot_encoder_sparsity_in(casadi_int i);
+const casadi_int* robot_encoder_sparsity_out(casadi_int i);
+int robot_encoder_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_encoder_SZ_ARG 3
+#define robot_encoder_SZ_RES 2
+#define robot_encoder_SZ_IW 0
+#define robot_encoder_SZ_W 0
+int robot_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_imu_checkout(void);
+void robot_imu_release(int mem);
+void robot_imu_incref(void);
+void robot_imu_decref(void);
+casadi_int robot_imu_n_in(void);
+casadi_int robot_imu_n_out(void);
+casadi_real robot_imu_default_in(casadi_int i);
+const char* robot_imu_name_in(casadi_int i);
+const char* robot_imu_name_out(casadi_int i);
+const casadi_int* robot_imu_sparsity_in(casadi_int i);
+const casadi_int* robot_imu_sparsity_out(casadi_int i);
+int robot_imu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_imu_SZ_ARG 5
+#define robot_imu_SZ_RES 1
+#define robot_imu_SZ_IW 0
+#define robot_imu_SZ_W 0
+int robot_mocap(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_mocap_checkout(void);
+void robot_mocap_release(int mem);
+void robot_mocap_incref(void);
+void robot_mocap_decref(void);
+casadi_int robot_mocap_n_in(void);
+casadi_int robot_mocap_n_out(void);
+casadi_real robot_mocap_default_in(casadi_int i);
+const char* robot_mocap_name_in(casadi_int i);
+const char* robot_mocap_name_out(casadi_int i);
+const casadi_int* robot_mocap_sparsity_in(casadi_int i);
+const casadi_int* robot_mocap_sparsity_out(casadi_int i);
+int robot_mocap_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_mocap_SZ_ARG 3
+#define robot_mocap_SZ_RES 1
+#define robot_mocap_SZ_IW 0
+#define robot_mocap_SZ_W 0
+int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_servo_checkout(void);
+void robot_servo_release(int mem);
+void robot_servo_incref(void);
+void robot_servo_decref(void);
+casadi_int robot_servo_n_in(void);
+casadi_int robot_servo_n_out(void);
+casadi_real robot_servo_default_in(casadi_int i);
+const char* robot_servo_name_in(casadi_int i);
+const char* robot_servo_name_out(casadi_int i);
+const casadi_int* robot_servo_sparsity_in(casadi_int i);
+const casadi_int* robot_servo_sparsity_out(casadi_int i);
+int robot_servo_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_servo_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_servo_SZ_ARG 4
+#define robot_servo_SZ_RES 2
+#define robot_servo_SZ_IW 0
+#define robot_servo_SZ_W 0
+int robot_servo_margins(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_servo_margins_checkout(void);
+void robot_servo_margins_release(int mem);
+void robot_servo_margins_incref(void);
+void robot_servo_margins_decref(void);
+casadi_int robot_servo_margins_n_in(void);
+casadi_int robot_servo_margins_n_out(void);
+casadi_real robot_servo_margins_default_in(casadi_int i);
+const char* robot_servo_margins_name_in(casadi_int i);
+const char* robot_servo_margins_name_out(casadi_int i);
+const casadi_int* robot_servo_margins_sparsity_in(casadi_int i);
+const casadi_int* robot_servo_margins_sparsity_out(casadi_int i);
+int robot_servo_margins_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_servo_margins_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_servo_margins_SZ_ARG 1
+#define robot_servo_margins_SZ_RES 1
+#define robot_servo_margins_SZ_IW 0
+#define robot_servo_margins_SZ_W 0
+int robot_traction(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_traction_checkout(void);
+void robot_traction_release(int mem);
+void robot_traction_incref(void);
+void robot_traction_decref(void);
+casadi_int robot_traction_n_in(void);
+casadi_int robot_traction_n_out(void);
+casadi_real robot_traction_default_in(casadi_int i);
+const char* robot_traction_name_in(casadi_int i);
+const char* robot_traction_name_out(casadi_int i);
+const casadi_int* robot_traction_sparsity_in(casadi_int i);
+const casadi_int* robot_traction_sparsity_out(casadi_int i);
+int robot_traction_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_traction_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_traction_SZ_ARG 1
+#define robot_traction_SZ_RES 1
+#define robot_traction_SZ_IW 0
+#define robot_traction_SZ_W 0
 int turning_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int turning_controller_checkout(void);
 void turning_controller_release(int mem);
