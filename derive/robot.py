@@ -125,6 +125,15 @@ def servo_law(w_cmd: sp.Expr, w_meas: sp.Expr, integ: sp.Expr, tau_prev: sp.Expr
     return sp.Matrix([tau_a, integ_next])
 
 
+def torque_limit(tau_cmd: sp.Expr, tau_prev: sp.Expr) -> sp.Expr:
+    """Torque command through the motor: ``tau_a + Ts/(T_m + Ts) (clip(tau, tau_max) - tau_a)``.
+
+    The saturation and backward-Euler motor lag of :func:`servo_law` without the PI (for
+    laws that command torques, Sec. 3.2).
+    """
+    return tau_prev + Ts / (T_m + Ts) * (_clip(tau_cmd, tau_max) - tau_prev)
+
+
 @cache
 def servo_characteristic_polynomial() -> sp.Poly:
     """The sampled servo loop's characteristic polynomial in ``z`` (unsaturated, no lag).
@@ -158,6 +167,45 @@ def servo_stability_margins() -> sp.Matrix:
     _, a2, a1, a0 = (sp.simplify(c) for c in poly.all_coeffs())
     return sp.Matrix([sp.simplify(1 + a2 + a1 + a0), sp.simplify(1 - a2 + a1 - a0),
                       1 - sp.Abs(a0), sp.expand(1 - a0**2) - sp.Abs(sp.expand(a0 * a2 - a1))])
+
+
+# --- the remedy: force commands through motor torque, and a terminal phase -----------------
+
+phi_T = _sym("phi_T", "1", r"\varphi_T", "terminal phase: heading below which it may start",
+             positive=True)
+p_T = _sym("p_T", "m", "p_T", "terminal phase: distance below which it may start", positive=True)
+k_T = _sym("k_T", "1/s", "k_T", "terminal phase: speed decay rate", positive=True)
+F1c = _sym("F1c", "N", "F^c_1", "wheel 1 force command")
+F2c = _sym("F2c", "N", "F^c_2", "wheel 2 force command")
+
+
+@cache
+def force_torque() -> sp.Matrix:
+    """Eq. 1b solved for the torques that make the tyres give the commanded forces.
+
+    ``tau_i = r F_i + I_w theta_i''`` with ``theta_i'' = v_i'/r`` (the wheel keeps its
+    slip: ``r theta_i' - v_i`` constant) and ``v_i'`` from Eq. 11 under the commanded
+    ``F1, F2`` and the design model's lateral force (Eq. 8). The cascade that replaces the
+    law's wheel-speed commands (Eq. 8 inverted) on a robot whose wheel speeds are servoed:
+    there the law's slips (1e-4 relative) drown in the servo's tracking error.
+    """
+    f3 = model.design_plant_forces()[2]
+    acc = model.local_accelerations(sp.Matrix([f3, F1c, F2c]))
+    return sp.Matrix([S.r * F1c + S.I_w * acc[1] / S.r, S.r * F2c + S.I_w * acc[2] / S.r])
+
+
+def terminal_phase() -> sp.Matrix:
+    """The terminal phase: ``[enter, F1, F2]``.
+
+    ``enter = 1`` when ``|phi| < phi_T`` and ``sqrt(x0^2 + y0^2) < p_T`` (the runtime
+    latches it). Its law stops the robot: ``F_i = -(m/2) k_T v_i`` (each wheel brakes its
+    own speed; Eq. 11 with ``C v = 0`` at rest gives ``v_i ~ exp(-k_T t)``). It exists
+    because the sigma-process divides by ``z3 = phi``: with a measured heading whose noise
+    is comparable to ``phi`` the law's ``x3 = z1/z3`` and ``x4 = z4/z3`` lose their sign.
+    """
+    enter = sp.Piecewise((1, sp.And(sp.Abs(S.phi) < phi_T,
+                                    sp.sqrt(S.x0**2 + S.y0**2) < p_T)), (0, True))
+    return sp.Matrix([enter, -S.m / 2 * k_T * S.v1, -S.m / 2 * k_T * S.v2])
 
 
 # --- (1c) sensors ----------------------------------------------------------------------------
@@ -252,6 +300,26 @@ def emit_specs() -> list[FunctionSpec]:
                      notes="ours: discrete PI at period Ts, conditional-integration "
                            "anti-windup, saturation, backward-Euler motor lag",
                      domain=(("T_m", 0.0, 0.05), ("Ts", 1e-4, 1e-2))),
+        FunctionSpec("robot_torque",
+                     (port("tau_cmd", [S.tau1, S.tau2]), port("tau_prev", [tau_a1, tau_a2]),
+                      port("p", [tau_max, T_m, Ts])),
+                     (port("tau", [torque_limit(S.tau1, tau_a1), torque_limit(S.tau2, tau_a2)],
+                           ["tau1", "tau2"], ["N*m", "N*m"]),),
+                     (), torque_limit, notes="ours: torque saturation and motor lag",
+                     domain=(("T_m", 0.0, 0.05), ("Ts", 1e-4, 1e-2))),
+        FunctionSpec("robot_force_torque",
+                     (port("x", list(S.X_DESIGN)), port("F_cmd", [F1c, F2c]),
+                      port("p", list(S.P_DESIGN))),
+                     (port("tau", force_torque(), ["tau1", "tau2"], ["N*m", "N*m"]),),
+                     ("1b", "8", "11"), force_torque,
+                     notes="ours: the regulation law's forces as motor torques (cascade)",
+                     domain=(("v1", 0.1, 2.0), ("v2", 0.1, 2.0), ("eps_v", 1e-3, 1e-1))),
+        FunctionSpec("robot_terminal",
+                     (port("x", list(S.X_DESIGN)), port("p", [phi_T, p_T, k_T, S.m])),
+                     (port("terminal", terminal_phase(), ["enter", "F1", "F2"],
+                           ["1", "N", "N"]),),
+                     (), terminal_phase,
+                     notes="ours: latch condition and braking law near the goal"),
         FunctionSpec("robot_servo_margins",
                      (port("p", [kp_w, ki_w, Ts, J_w]),),
                      (port("margins", servo_stability_margins(),

@@ -55,6 +55,9 @@ extern "C" {
 #define casadi_f28 CASADI_PREFIX(f28)
 #define casadi_f29 CASADI_PREFIX(f29)
 #define casadi_f3 CASADI_PREFIX(f3)
+#define casadi_f30 CASADI_PREFIX(f30)
+#define casadi_f31 CASADI_PREFIX(f31)
+#define casadi_f32 CASADI_PREFIX(f32)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -3489,8 +3492,161 @@ CASADI_SYMBOL_EXPORT int robot_encoder_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* robot_imu:(x[8],u[2],p[15],p_imu[7],n[3])->(imu[3]) */
+/* robot_force_torque:(x[6],F_cmd[2],p[9])->(tau[2]) */
 static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16;
+  a00=arg[1]? arg[1][0] : 0;
+  a01=arg[2]? arg[2][5] : 0;
+  a02=(a00*a01);
+  a03=arg[2]? arg[2][2] : 0;
+  a03=(a03/a01);
+  a04=arg[2]? arg[2][0] : 0;
+  a05=(a00/a04);
+  a06=arg[1]? arg[1][1] : 0;
+  a04=(a06/a04);
+  a05=(a05+a04);
+  a04=arg[0]? arg[0][4] : 0;
+  a07=2.;
+  a07=(a04/a07);
+  a08=arg[0]? arg[0][3] : 0;
+  a09=arg[2]? arg[2][3] : 0;
+  a10=(a08/a09);
+  a11=(a07*a10);
+  a05=(a05+a11);
+  a11=arg[2]? arg[2][4] : 0;
+  a12=casadi_sq(a09);
+  a13=(a11/a12);
+  a14=4.;
+  a14=(a13/a14);
+  a04=casadi_sq(a04);
+  a15=(a14*a04);
+  a05=(a05+a15);
+  a15=arg[0]? arg[0][5] : 0;
+  a16=casadi_sq(a15);
+  a14=(a14*a16);
+  a05=(a05+a14);
+  a14=-5.0000000000000000e-01;
+  a14=(a14*a10);
+  a14=(a14*a15);
+  a05=(a05+a14);
+  a07=(a07*a13);
+  a07=(a07*a15);
+  a05=(a05-a07);
+  a07=arg[2]? arg[2][1] : 0;
+  a12=(a12/a07);
+  a00=(a00*a12);
+  a15=(a05+a00);
+  a13=arg[2]? arg[2][7] : 0;
+  a13=(a13/a07);
+  a13=(a13*a08);
+  a13=(a13*a09);
+  a13=(a13*a11);
+  a11=arg[2]? arg[2][8] : 0;
+  a11=casadi_sq(a11);
+  a16=(a11+a16);
+  a16=sqrt(a16);
+  a16=(a13/a16);
+  a15=(a15-a16);
+  a12=(a06*a12);
+  a15=(a15-a12);
+  a11=(a11+a04);
+  a11=sqrt(a11);
+  a13=(a13/a11);
+  a15=(a15-a13);
+  a15=(a03*a15);
+  a02=(a02+a15);
+  if (res[0]!=0) res[0][0]=a02;
+  a06=(a06*a01);
+  a16=(a16+a05);
+  a16=(a16+a12);
+  a16=(a16+a13);
+  a16=(a16-a00);
+  a03=(a03*a16);
+  a06=(a06+a03);
+  if (res[0]!=0) res[0][1]=a06;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_force_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f17(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_force_torque_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_force_torque_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_force_torque_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_force_torque_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_force_torque_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_force_torque_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_force_torque_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_force_torque_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "F_cmd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_force_torque_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "tau";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_force_torque_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_force_torque_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_force_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_force_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_imu:(x[8],u[2],p[15],p_imu[7],n[3])->(imu[3]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3674,7 +3830,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_imu_checkout(void) {
@@ -3754,7 +3910,7 @@ CASADI_SYMBOL_EXPORT int robot_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz
 }
 
 /* robot_mocap:(x[3],p[2],n[3])->(pose[3]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2;
   a0=arg[0]? arg[0][0] : 0;
@@ -3778,7 +3934,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_mocap(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_mocap_checkout(void) {
@@ -3854,7 +4010,7 @@ CASADI_SYMBOL_EXPORT int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* robot_servo:(w_cmd[2],w_meas[2],xs[4],p_servo[6])->(tau[2],xs_next[4]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
@@ -3931,7 +4087,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_checkout(void) {
@@ -4011,7 +4167,7 @@ CASADI_SYMBOL_EXPORT int robot_servo_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* robot_servo_margins:(p[4])->(margins[4]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
   a00=arg[0]? arg[0][2] : 0;
@@ -4072,7 +4228,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins_checkout(void) {
@@ -4143,8 +4299,223 @@ CASADI_SYMBOL_EXPORT int robot_servo_margins_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
+/* robot_terminal:(x[6],p[4])->(terminal[3]) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2;
+  a0=arg[0]? arg[0][2] : 0;
+  a0=casadi_fabs(a0);
+  a1=arg[1]? arg[1][0] : 0;
+  a0=(a0<a1);
+  a1=arg[0]? arg[0][0] : 0;
+  a1=casadi_sq(a1);
+  a2=arg[0]? arg[0][1] : 0;
+  a2=casadi_sq(a2);
+  a1=(a1+a2);
+  a1=sqrt(a1);
+  a2=arg[1]? arg[1][1] : 0;
+  a1=(a1<a2);
+  a0=(a0&&a1);
+  a1=1.;
+  a0=(a0?a1:0);
+  if (res[0]!=0) res[0][0]=a0;
+  a0=arg[1]? arg[1][2] : 0;
+  a1=arg[1]? arg[1][3] : 0;
+  a0=(a0*a1);
+  a1=2.;
+  a0=(a0/a1);
+  a1=arg[0]? arg[0][4] : 0;
+  a1=(a0*a1);
+  a1=(-a1);
+  if (res[0]!=0) res[0][1]=a1;
+  a1=arg[0]? arg[0][5] : 0;
+  a0=(a0*a1);
+  a0=(-a0);
+  if (res[0]!=0) res[0][2]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_terminal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f22(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_terminal_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_terminal_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_terminal_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_terminal_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_terminal_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_terminal_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_terminal_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_terminal_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_terminal_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "terminal";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_terminal_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_terminal_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_terminal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_terminal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_torque:(tau_cmd[2],tau_prev[2],p[3])->(tau[2]) */
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4;
+  a0=arg[1]? arg[1][0] : 0;
+  a1=arg[2]? arg[2][2] : 0;
+  a2=arg[2]? arg[2][1] : 0;
+  a2=(a2+a1);
+  a1=(a1/a2);
+  a2=arg[2]? arg[2][0] : 0;
+  a3=(-a2);
+  a4=arg[0]? arg[0][0] : 0;
+  a4=casadi_fmax(a3,a4);
+  a4=casadi_fmin(a2,a4);
+  a4=(a4-a0);
+  a4=(a1*a4);
+  a0=(a0+a4);
+  if (res[0]!=0) res[0][0]=a0;
+  a0=arg[1]? arg[1][1] : 0;
+  a4=arg[0]? arg[0][1] : 0;
+  a3=casadi_fmax(a3,a4);
+  a2=casadi_fmin(a2,a3);
+  a2=(a2-a0);
+  a1=(a1*a2);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][1]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f23(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_torque_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_torque_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_torque_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_torque_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_torque_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_torque_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_torque_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_torque_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "tau_cmd";
+    case 1: return "tau_prev";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_torque_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "tau";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_torque_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    case 2: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_torque_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* robot_traction:(p[8])->(slopes[2]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1;
   a0=arg[0]? arg[0][0] : 0;
@@ -4165,7 +4536,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction_checkout(void) {
@@ -4237,7 +4608,7 @@ CASADI_SYMBOL_EXPORT int robot_traction_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* turning_controller:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4440,7 +4811,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_checkout(void) {
@@ -4518,7 +4889,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* turning_controller_dynamics:(x[8],xc[3],u[2],p[15],gains[9])->(xc_dot[3]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[4]? arg[4][0] : 0;
@@ -4570,7 +4941,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics_checkout(void) {
@@ -4650,7 +5021,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_dynamics_work_bytes(casadi_int *sz_a
 }
 
 /* turning_controller_eq66_printed:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4850,7 +5221,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_checkout(void) {
@@ -4928,7 +5299,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_work_bytes(casadi_int *
 }
 
 /* turning_laws:(x[8],xc[3],p[15],gains[9])->(laws[10]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5095,7 +5466,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws_checkout(void) {
@@ -5173,7 +5544,7 @@ CASADI_SYMBOL_EXPORT int turning_laws_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* turning_pure_rolling:(x[8],p[15],gains_pr[3])->(u[2]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[2]? arg[2][2] : 0;
@@ -5198,7 +5569,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling_checkout(void) {
@@ -5274,7 +5645,7 @@ CASADI_SYMBOL_EXPORT int turning_pure_rolling_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_sa_regulator:(x[8],xc[3],p[15],gains[9],gains_ref[2])->(u[2]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5471,7 +5842,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator_checkout(void) {
@@ -5551,7 +5922,7 @@ CASADI_SYMBOL_EXPORT int turning_sa_regulator_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_signals:(x[8],xc[3],u[2],p[15],gains[9])->(sig[19]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5797,7 +6168,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals_checkout(void) {
@@ -5877,7 +6248,7 @@ CASADI_SYMBOL_EXPORT int turning_signals_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* turning_tyre:(slip[2],p[15])->(tyre[4]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -5950,7 +6321,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre_checkout(void) {

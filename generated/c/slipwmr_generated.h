@@ -323,6 +323,24 @@ int robot_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define robot_encoder_SZ_RES 2
 #define robot_encoder_SZ_IW 0
 #define robot_encoder_SZ_W 0
+int robot_force_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_force_torque_checkout(void);
+void robot_force_torque_release(int mem);
+void robot_force_torque_incref(void);
+void robot_force_torque_decref(void);
+casadi_int robot_force_torque_n_in(void);
+casadi_int robot_force_torque_n_out(void);
+casadi_real robot_force_torque_default_in(casadi_int i);
+const char* robot_force_torque_name_in(casadi_int i);
+const char* robot_force_torque_name_out(casadi_int i);
+const casadi_int* robot_force_torque_sparsity_in(casadi_int i);
+const casadi_int* robot_force_torque_sparsity_out(casadi_int i);
+int robot_force_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_force_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_force_torque_SZ_ARG 3
+#define robot_force_torque_SZ_RES 1
+#define robot_force_torque_SZ_IW 0
+#define robot_force_torque_SZ_W 0
 int robot_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int robot_imu_checkout(void);
 void robot_imu_release(int mem);
@@ -395,6 +413,42 @@ int robot_servo_margins_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define robot_servo_margins_SZ_RES 1
 #define robot_servo_margins_SZ_IW 0
 #define robot_servo_margins_SZ_W 0
+int robot_terminal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_terminal_checkout(void);
+void robot_terminal_release(int mem);
+void robot_terminal_incref(void);
+void robot_terminal_decref(void);
+casadi_int robot_terminal_n_in(void);
+casadi_int robot_terminal_n_out(void);
+casadi_real robot_terminal_default_in(casadi_int i);
+const char* robot_terminal_name_in(casadi_int i);
+const char* robot_terminal_name_out(casadi_int i);
+const casadi_int* robot_terminal_sparsity_in(casadi_int i);
+const casadi_int* robot_terminal_sparsity_out(casadi_int i);
+int robot_terminal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_terminal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_terminal_SZ_ARG 2
+#define robot_terminal_SZ_RES 1
+#define robot_terminal_SZ_IW 0
+#define robot_terminal_SZ_W 0
+int robot_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_torque_checkout(void);
+void robot_torque_release(int mem);
+void robot_torque_incref(void);
+void robot_torque_decref(void);
+casadi_int robot_torque_n_in(void);
+casadi_int robot_torque_n_out(void);
+casadi_real robot_torque_default_in(casadi_int i);
+const char* robot_torque_name_in(casadi_int i);
+const char* robot_torque_name_out(casadi_int i);
+const casadi_int* robot_torque_sparsity_in(casadi_int i);
+const casadi_int* robot_torque_sparsity_out(casadi_int i);
+int robot_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_torque_SZ_ARG 3
+#define robot_torque_SZ_RES 1
+#define robot_torque_SZ_IW 0
+#define robot_torque_SZ_W 0
 int robot_traction(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int robot_traction_checkout(void);
 void robot_traction_release(int mem);

@@ -1,0 +1,359 @@
+"""Regulation and turning, each assembled from robot-world blocks.
+
+Every block is built from emitted functions (``model_full_rhs``, ``robot_servo``,
+``robot_encoder``, ``robot_imu``, ``robot_mocap``, ``robot_torque``,
+``regulation_control_<law>``, ``turning_controller``, ...). The builders are public, so a
+user can build the default blocks, replace one, and call
+:func:`slipwmr.world.blocks.assemble` (README: "swap a block").
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from slipwmr import generated as gen
+from slipwmr.errors import InvalidParameterError
+from slipwmr.params import LinearTraction, RobotParams
+from slipwmr.world.blocks import Block
+from slipwmr.world.params import World
+
+X_LABELS: tuple[str, ...] = ("x0", "y0", "phi", "eta_dot", "v1", "v2", "th1_dot", "th2_dot",
+                             "th1", "th2")
+X_UNITS: tuple[str, ...] = ("m", "m", "1", "m/s", "m/s", "m/s", "1/s", "1/s", "1", "1")
+Y_LABELS: tuple[str, ...] = ("x0_m", "y0_m", "phi_m", "eta_dot_m", "v1_m", "v2_m", "w_hat1",
+                             "w_hat2", "gyro", "acc_x", "acc_y")
+Y_UNITS: tuple[str, ...] = ("m", "m", "1", "m/s", "m/s", "m/s", "1/s", "1/s", "1/s", "m/s^2",
+                            "m/s^2")
+NOISE_LABELS: tuple[str, ...] = ("n_g", "n_ax", "n_ay", "n_px", "n_py", "n_ph", "n_eta",
+                                 "n_v1", "n_v2")
+
+
+def _vec(name: str, port: str, values: Mapping[str, float]) -> NDArray[np.float64]:
+    labels = gen.describe(name).input(port).labels
+    missing = [k for k in labels if k not in values]
+    if missing:
+        raise InvalidParameterError(f"{name}.{port}: no value for {missing}")
+    return np.array([float(values[k]) for k in labels])
+
+
+def _call(fn: ca.Function, avail: Mapping[str, Any]) -> list[Any]:
+    """Call ``fn`` with the entries of ``avail`` its inputs name; outputs in order."""
+    res = fn.call({k: v for k, v in avail.items() if k in fn.name_in()})
+    return [res[n] for n in fn.name_out()]
+
+
+# --- plant -------------------------------------------------------------------------------
+
+
+def full_plant(p_full: Mapping[str, float]) -> Block:
+    """The full plant (Eqs. 1b, 2, 6, 10, 11; ``model_full_rhs``) plus the wheel angles.
+
+    State ``[x0, y0, phi, eta', v1, v2, th1', th2', th1, th2]`` (the angles feed the
+    encoders); input the applied torques; signals the tyre forces and slips.
+    """
+    rhs, forces = gen.load("model_full_rhs"), gen.load("model_full_forces")
+    x, u = ca.SX.sym("x", 10), ca.SX.sym("u", 2)
+    p = ca.SX.sym("p_plant", rhs.numel_in(2))
+    fn = ca.Function("plant", [x, u, p], [ca.vertcat(rhs(x[:8], u, p), x[6], x[7])],
+                     ["x", "u", "p_plant"], ["xdot"])
+    sig = ca.Function("plant_sig", [x, p], [forces(x[:8], p)], ["x", "p_plant"], ["forces"])
+    fport = gen.describe("model_full_forces").output("forces")
+    return Block("plant", fn, _vec("model_full_rhs", "p", p_full), state_labels=X_LABELS,
+                 state_units=X_UNITS, out_labels=X_LABELS, out_units=X_UNITS, signals=sig,
+                 signal_labels=tuple(fport.labels), signal_units=tuple(fport.units),
+                 doc="full slip plant (Magic Formula tyres, wheel spin) + wheel angles")
+
+
+# --- sensors -----------------------------------------------------------------------------
+
+
+def robot_sensors(world: World, p_full: Mapping[str, float], n_mocap: int,
+                  x_start: NDArray[np.float64]) -> Block:
+    """Encoders, IMU, motion capture, and the true slip velocities with noise.
+
+    Per tick: encoder angles quantised and differenced (``robot_encoder``), IMU at the
+    tick (``robot_imu``, with the torques applied in the previous tick), motion capture
+    every ``n_mocap`` ticks and held in between (``robot_mocap``), and ``eta', v1, v2`` =
+    TRUE values + ``velocity_noise`` white noise (no sensor measures them).
+    """
+    s, a = world.sensors, world.actuators
+    enc, imu, moc = gen.load("robot_encoder"), gen.load("robot_imu"), gen.load("robot_mocap")
+    npf = gen.load("model_full_rhs").numel_in(2)
+    x, xs = ca.SX.sym("x", 10), ca.SX.sym("xs", 6)
+    up, w = ca.SX.sym("u_prev", 2), ca.SX.sym("n", len(NOISE_LABELS))
+    p = ca.SX.sym("p_sens", 14 + npf)
+    cpr, ts, sig_p, sig_h, mx, my, b_g, sig_g, b_ax, b_ay, sig_a, sig_v, n_m, sig_l = (
+        p[i] for i in range(14))
+    pf = p[14:]
+    q, w_hat = enc(x[8:10], xs[0:2], ca.vertcat(cpr, ts))
+    reading = imu(x[:8], up, pf, ca.vertcat(mx, my, b_g, sig_g, b_ax, b_ay, sig_a), w[0:3])
+    take = xs[2] < 0.5
+    pose = ca.if_else(take, moc(x[0:3], ca.vertcat(sig_p, sig_h), w[3:6]), xs[3:6])
+    count = ca.if_else(xs[2] + 1 >= n_m - 0.5, 0, xs[2] + 1)
+    eta = x[3] if s.lateral_source == "truth" else ca.SX(0)
+    vel = ca.vertcat(eta, x[4:6]) + ca.vertcat(sig_l, sig_v, sig_v) * w[6:9]
+    y = ca.vertcat(pose, vel, w_hat, reading)
+    fn = ca.Function("sensors", [x, xs, up, w, p], [y, ca.vertcat(q, count, pose)],
+                     ["x", "xs", "u_prev", "n", "p_sens"], ["y", "xs_next"])
+    lat_noise = s.lateral_noise if s.lateral_source == "truth" else 0.0
+    pv = np.array([s.encoder_cpr, a.ts, s.mocap_pos_noise, s.mocap_heading_noise, s.imu_x,
+                   s.imu_y, s.gyro_bias, s.gyro_noise, s.acc_bias, s.acc_bias, s.acc_noise,
+                   s.velocity_noise, n_mocap, lat_noise, *_vec("model_full_rhs", "p", p_full)])
+    # the encoders' previous reading as if the wheels had turned at their start speed
+    th_prev = x_start[8:10] - x_start[6:8] * a.ts
+    q_prev = np.asarray(enc(th_prev, [0.0, 0.0], [s.encoder_cpr, a.ts])[0]).ravel()
+    xs0 = np.array([*q_prev, 0.0, *x_start[0:3]])
+    sources = {
+        "x0, y0, phi": f"motion capture at {s.mocap_rate_hz:g} Hz (noise {s.mocap_pos_noise:g} m,"
+                       f" {s.mocap_heading_noise:g} rad), held between frames",
+        "v1, v2": f"TRUE plant state + white noise {s.velocity_noise:g} m/s per tick (no "
+                  "sensor measures the wheel-centre speeds; no estimator yet)",
+        "eta_dot": ("assumed 0 by the controller (no sensor measures it)"
+                    if s.lateral_source == "zero" else
+                    f"TRUE plant state + white noise {s.lateral_noise:g} m/s per tick"),
+        "th1_dot, th2_dot": f"wheel encoders, {s.encoder_cpr:g} counts/rev, differenced at "
+                            f"{a.servo_rate_hz:g} Hz",
+        "gyro, acc_x, acc_y": "IMU at the servo tick (recorded; no law reads it until an "
+                              "estimator exists)",
+    }
+    return Block("sensors", fn, pv, xs0, ("q1_prev", "q2_prev", "mocap_count", "x0_held",
+                                          "y0_held", "phi_held"),
+                 ("1", "1", "1", "m", "m", "1"), Y_LABELS, Y_UNITS, NOISE_LABELS,
+                 sources=sources, doc="encoders, IMU, motion capture, noisy true velocities")
+
+
+def pass_through_estimator() -> Block:
+    """``xhat = [x0_m, y0_m, phi_m, eta'_m, v1_m, v2_m, w_hat1, w_hat2]`` (X_FULL order)."""
+    y = ca.SX.sym("y", len(Y_LABELS))
+    fn = ca.Function("estimator", [y], [y[0:8]], ["y"], ["xhat"])
+    return Block("estimator", fn, doc="pass-through: each quantity from its sensor")
+
+
+# --- controllers -------------------------------------------------------------------------
+
+
+def _hold(run: Any, new: Any, hold: Any, buf: Any, delay: int) -> tuple[Any, Any]:
+    """ZOH with an optional one-sample delay: (applied command, next buffer)."""
+    if delay:
+        return ca.if_else(run, buf, hold), ca.if_else(run, new, buf)
+    return ca.if_else(run, new, hold), buf
+
+
+def regulation_controller(law: str, p_design: Mapping[str, float], gains: Mapping[str, float],
+                          n_control: int, delay: int) -> Block:
+    """``regulation_control_<law>`` sampled every ``n_control`` ticks, ZOH, optional delay.
+
+    State ``[count, w_cmd1, w_cmd2, buf1, buf2]``; output the applied wheel-speed commands.
+    """
+    name = f"regulation_control_{law}"
+    ctl = gen.load(name)
+    npd, ng = ctl.numel_in(1), ctl.numel_in(2)
+    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 5)
+    p = ca.SX.sym("p_ctl", npd + ng + 1)
+    th, _ = ctl(xhat[:6], p[:npd], p[npd:npd + ng])
+    run = xk[0] < 0.5
+    out, buf = _hold(run, th, xk[1:3], xk[3:5], delay)
+    count = ca.if_else(xk[0] + 1 >= p[npd + ng] - 0.5, 0, xk[0] + 1)
+    fn = ca.Function("controller", [xhat, xk, p], [out, ca.vertcat(count, out, buf)],
+                     ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
+    _, diag = ctl(xhat[:6], p[:npd], p[npd:npd + ng])
+    sig = ca.Function("controller_sig", [xhat, p], [diag], ["xhat", "p_ctl"], ["diag"])
+    dport = gen.describe(name).output("diag")
+    pv = np.array([*_vec(name, "p", p_design), *_vec(name, "gains", gains), n_control])
+    return Block("controller", fn, pv, np.zeros(5),
+                 ("ctl_count", "w_cmd1", "w_cmd2", "w_buf1", "w_buf2"),
+                 ("1", "1/s", "1/s", "1/s", "1/s"), ("w_ref1", "w_ref2"), ("1/s", "1/s"),
+                 signals=sig, signal_labels=tuple(dport.labels),
+                 signal_units=tuple(dport.units), doc=f"{law} law, sampled")
+
+
+def regulation_force_controller(law: str, p_design: Mapping[str, float],
+                                gains: Mapping[str, float], n_control: int, delay: int,
+                                terminal: tuple[int, float, float, float]) -> Block:
+    """The law's FORCE commands (``F1_cmd, F2_cmd`` of ``regulation_control_<law>``), sampled.
+
+    With ``terminal = (on, heading, distance, rate)`` the block latches into the terminal
+    phase (``robot_terminal``) the first sample the measured pose is inside the box and
+    from then on asks for the braking forces. State ``[count, F1, F2, buf1, buf2, latched]``.
+    """
+    name = f"regulation_control_{law}"
+    ctl, term = gen.load(name), gen.load("robot_terminal")
+    npd, ng = ctl.numel_in(1), ctl.numel_in(2)
+    labels = list(gen.describe(name).output("diag").labels)
+    i1, i2 = labels.index("F1_cmd"), labels.index("F2_cmd")
+    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 6)
+    p = ca.SX.sym("p_ctl", npd + ng + 5)
+    pd, g = p[:npd], p[npd:npd + ng]
+    n_c, on, ph_t, p_t, k_t = (p[npd + ng + i] for i in range(5))
+    _, diag = ctl(xhat[:6], pd, g)
+    m = pd[0]
+    tout = term(xhat[:6], ca.vertcat(ph_t, p_t, k_t, m))
+    run = xk[0] < 0.5
+    latched = ca.logic_or(xk[5] > 0.5, ca.logic_and(run, ca.logic_and(on > 0.5, tout[0] > 0.5)))
+    force = ca.if_else(latched, tout[1:3], ca.vertcat(diag[i1], diag[i2]))
+    out, buf = _hold(run, force, xk[1:3], xk[3:5], delay)
+    count = ca.if_else(xk[0] + 1 >= n_c - 0.5, 0, xk[0] + 1)
+    fn = ca.Function("controller", [xhat, xk, p],
+                     [out, ca.vertcat(count, out, buf, ca.if_else(latched, 1, 0))],
+                     ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
+    sig = ca.Function("controller_sig", [xhat, p], [diag], ["xhat", "p_ctl"], ["diag"])
+    dport = gen.describe(name).output("diag")
+    pv = np.array([*_vec(name, "p", p_design), *_vec(name, "gains", gains), n_control,
+                   *terminal])
+    return Block("controller", fn, pv, np.zeros(6),
+                 ("ctl_count", "F_cmd1", "F_cmd2", "F_buf1", "F_buf2", "terminal"),
+                 ("1", "N", "N", "N", "N", "1"), ("F_ref1", "F_ref2"), ("N", "N"),
+                 signals=sig, signal_labels=tuple(dport.labels),
+                 signal_units=tuple(dport.units),
+                 doc=f"{law} law's force commands, sampled, terminal phase")
+
+
+def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDArray[np.float64],
+                       n_control: int, delay: int, t_control: float, xc0: NDArray[np.float64],
+                       euler_substeps: int = 10) -> Block:
+    """The turning law sampled every ``n_control`` ticks; its states by forward Euler.
+
+    ``turning_controller`` gives the torques from the measured state and the controller
+    states ``[s_int, zeta_hat, F3_hat]``; those advance by ``euler_substeps`` forward-Euler
+    steps of ``turning_controller_dynamics`` per sample on the held measurements (a
+    discrete-time observer running ``euler_substeps`` times faster than the law, as the
+    ideal world's 10 RK4 sub-steps do). State ``[count, tau1, tau2, buf1, buf2, xc]``.
+    """
+    ctl = gen.load("turning_controller" if controller == "esc"
+                   else f"turning_controller_{controller}")
+    dyn = gen.load("turning_controller_dynamics")
+    npf, ng = ctl.numel_in(2), ctl.numel_in(3)
+    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 8)
+    p = ca.SX.sym("p_ctl", npf + ng + 1)
+    pm, g, n_c = p[:npf], p[npf:npf + ng], p[npf + ng]
+    xc = xk[5:8]
+    tau = ctl(xhat, xc, pm, g)
+    h = t_control / euler_substeps
+    xc_new = xc
+    for _ in range(euler_substeps):
+        xc_new = xc_new + h * dyn(xhat, xc_new, tau, pm, g)
+    run = xk[0] < 0.5
+    out, buf = _hold(run, tau, xk[1:3], xk[3:5], delay)
+    xc_next = ca.if_else(run, xc_new, xc)
+    count = ca.if_else(xk[0] + 1 >= n_c - 0.5, 0, xk[0] + 1)
+    fn = ca.Function("controller", [xhat, xk, p], [out, ca.vertcat(count, out, buf, xc_next)],
+                     ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
+    sigf = gen.load("turning_signals")
+    x, u, pp = ca.SX.sym("x", 10), ca.SX.sym("u", 2), ca.SX.sym("p_plant", npf)
+    xk2, p2 = ca.SX.sym("xk", 8), ca.SX.sym("p_ctl", npf + ng + 1)
+    sig = ca.Function("controller_sig", [x, xk2, u, pp, p2],
+                      [sigf(x[:8], xk2[5:8], u, pp, p2[npf:npf + ng])],
+                      ["x", "xk", "u", "p_plant", "p_ctl"], ["sig"])
+    sport = gen.describe("turning_signals").output("sig")
+    pv = np.array([*_vec("turning_controller", "p", p_model), *gains, n_control])
+    return Block("controller", fn, pv, np.array([0.0, 0.0, 0.0, 0.0, 0.0, *xc0]),
+                 ("ctl_count", "tau_cmd1", "tau_cmd2", "tau_buf1", "tau_buf2", "s_int",
+                  "zeta_hat", "F3_hat"), ("1", "N*m", "N*m", "N*m", "N*m", "N", "1/s", "N"),
+                 ("tau_ref1", "tau_ref2"), ("N*m", "N*m"), signals=sig,
+                 signal_labels=tuple(sport.labels), signal_units=tuple(sport.units),
+                 doc=f"turning law ({controller}), sampled; states by forward Euler")
+
+
+# --- actuators ---------------------------------------------------------------------------
+
+
+def wheel_speed_servo(world: World) -> Block:
+    """``robot_servo``: PI on the encoder speed, anti-windup, saturation, motor lag."""
+    a = world.actuators
+    servo = gen.load("robot_servo")
+    cmd, y, xa = ca.SX.sym("cmd", 2), ca.SX.sym("y", len(Y_LABELS)), ca.SX.sym("xa", 4)
+    p = ca.SX.sym("p_act", 6)
+    tau, xa_next = servo(cmd, y[6:8], xa, p)
+    fn = ca.Function("actuators", [cmd, y, xa, p], [tau, xa_next],
+                     ["cmd", "y", "xa", "p_act"], ["u", "xa_next"])
+    pv = _vec("robot_servo", "p_servo", {"kp_w": a.kp, "ki_w": a.ki, "tau_max": a.tau_max,
+                                         "w_max": a.w_max, "T_m": a.motor_lag_s, "Ts": a.ts})
+    return Block("actuators", fn, pv, np.zeros(4), ("i_w1", "i_w2", "tau_a1", "tau_a2"),
+                 ("1", "1", "N*m", "N*m"), ("tau1", "tau2"), ("N*m", "N*m"),
+                 sources={"servo speed feedback": "wheel encoders"},
+                 doc="wheel-speed PI servo, saturated, motor lag")
+
+
+def force_drive(world: World, p_design: Mapping[str, float]) -> Block:
+    """Force commands -> torques (``robot_force_torque``, on the measured state and the
+    controller's model), then saturation and motor lag (``robot_torque``)."""
+    a = world.actuators
+    ft, f = gen.load("robot_force_torque"), gen.load("robot_torque")
+    npd = ft.numel_in(2)
+    cmd, y, xa = ca.SX.sym("cmd", 2), ca.SX.sym("y", len(Y_LABELS)), ca.SX.sym("xa", 2)
+    p = ca.SX.sym("p_act", 3 + npd)
+    tau = f(ft(y[0:6], cmd, p[3:]), xa, p[:3])
+    fn = ca.Function("actuators", [cmd, y, xa, p], [tau, tau], ["cmd", "y", "xa", "p_act"],
+                     ["u", "xa_next"])
+    pv = np.array([*_vec("robot_torque", "p", {"tau_max": a.tau_max, "T_m": a.motor_lag_s,
+                                               "Ts": a.ts}),
+                   *_vec("robot_force_torque", "p", p_design)])
+    return Block("actuators", fn, pv, np.zeros(2), ("tau_a1", "tau_a2"), ("N*m", "N*m"),
+                 ("tau1", "tau2"), ("N*m", "N*m"),
+                 doc="force commands as motor torques (Eq. 1b), saturated, motor lag")
+
+
+def torque_drive(world: World, tau0: NDArray[np.float64] | None = None) -> Block:
+    """``robot_torque``: torque commands saturated and lagged."""
+    a = world.actuators
+    f = gen.load("robot_torque")
+    cmd, y, xa = ca.SX.sym("cmd", 2), ca.SX.sym("y", len(Y_LABELS)), ca.SX.sym("xa", 2)
+    p = ca.SX.sym("p_act", 3)
+    tau = f(cmd, xa, p)
+    fn = ca.Function("actuators", [cmd, y, xa, p], [tau, tau], ["cmd", "y", "xa", "p_act"],
+                     ["u", "xa_next"])
+    pv = _vec("robot_torque", "p", {"tau_max": a.tau_max, "T_m": a.motor_lag_s, "Ts": a.ts})
+    return Block("actuators", fn, pv, np.zeros(2) if tau0 is None else np.asarray(tau0, float),
+                 ("tau_a1", "tau_a2"), ("N*m", "N*m"), ("tau1", "tau2"), ("N*m", "N*m"),
+                 doc="torque saturation and motor lag")
+
+
+# --- controller model --------------------------------------------------------------------
+
+
+def controller_model(world: World, robot: RobotParams, tyre_p: Mapping[str, float],
+                     eps_v: float) -> dict[str, float]:
+    """The law's model parameters: ``[controller_model]`` where given, else the plant's.
+
+    ``alpha, beta`` default to the plant tyre's slopes at zero slip (``robot_traction``).
+    """
+    slopes = np.asarray(gen.load("robot_traction")(_vec("robot_traction", "p", tyre_p))).ravel()
+    base = {"m": robot.m, "I": robot.I, "I_w": robot.I_w, "b": robot.b, "d": robot.d,
+            "r": robot.r, "alpha": float(slopes[0]), "beta": float(slopes[1]), "eps_v": eps_v}
+    base.update(world.controller_model.given())
+    return base
+
+
+def linear_traction(model: Mapping[str, float]) -> LinearTraction:
+    """The controller model's traction as a :class:`LinearTraction` (for the metrics)."""
+    return LinearTraction(alpha=model["alpha"], beta=model["beta"], eps_v=model["eps_v"])
+
+
+def robot_of(model: Mapping[str, float], robot: RobotParams) -> RobotParams:
+    """The controller model's geometry and inertia as :class:`RobotParams`."""
+    return replace(robot, **{k: model[k] for k in ("m", "I", "I_w", "b", "d", "r")})
+
+
+def stiff_rate(p_full: Mapping[str, float], tyre_slopes: tuple[float, float]) -> float:
+    """Fastest plant rate at rest [1/s]: wheel spin against the tyre, and the lateral slip.
+
+    Wheel: ``alpha r^2 / (eps_v I_w)`` (the tyre's slip damping on the wheel's inertia);
+    lateral: ``|2 beta| / eps_v (m d^2 + I)/(m I)``.
+    """
+    alpha, beta = tyre_slopes
+    m, I, Iw, d, r, eps = (p_full[k] for k in ("m", "I", "I_w", "d", "r", "eps_v"))
+    wheel = alpha * r**2 / (eps * Iw) + alpha / eps * 2.0 / m
+    lat = 2 * abs(beta) / eps * (m * d**2 + I) / (m * I)
+    return max(wheel, lat)
+
+
+def substeps_for(rate: float, ts: float, factor: float = 1.0) -> int:
+    """RK4 steps per tick keeping ``h rate <= 2`` (RK4's real limit is 2.78), times ``factor``."""
+    return max(1, math.ceil(rate * ts / 2.0 * factor))
