@@ -14,6 +14,7 @@ Note:
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Mapping
@@ -30,18 +31,26 @@ from slipwmr.world.blocks import WorldLoop
 MAX_TICKS = 50_000_000
 
 
-_HORIZONS: dict[tuple[int, int, int], tuple[WorldLoop, ca.Function]] = {}
+_HORIZONS: dict[tuple[str, int, int], ca.Function] = {}
+
+
+def structure_key(loop: WorldLoop) -> str:
+    """Hash of the loop's tick and row Functions: equal for loops that differ only in
+    parameters and initial states (those are inputs), so they share one compiled horizon."""
+    h = hashlib.sha256()
+    for f in (loop.tick, loop.rows):
+        h.update(f.serialize().encode())
+    h.update(f"{loop.ts!r}/{loop.substeps}".encode())
+    return h.hexdigest()
 
 
 def _horizon(loop: WorldLoop, record_every: int, n_rows: int) -> ca.Function:
-    """The compiled horizon of ``loop`` (kept per loop object, rows and ticks per row)."""
-    key = (id(loop), record_every, n_rows)
+    """The compiled horizon of ``loop`` (kept per structure, rows and ticks per row)."""
+    key = (structure_key(loop), record_every, n_rows)
     hit = _HORIZONS.get(key)
-    if hit is not None and hit[0] is loop:
-        return hit[1]
-    f = _build_horizon(loop, record_every, n_rows)
-    _HORIZONS[key] = (loop, f)
-    return f
+    if hit is None:
+        hit = _HORIZONS[key] = _build_horizon(loop, record_every, n_rows)
+    return hit
 
 
 def _build_horizon(loop: WorldLoop, record_every: int, n_rows: int) -> ca.Function:

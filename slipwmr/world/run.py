@@ -305,7 +305,7 @@ def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
     x0 = np.array([0.0, 0.0, 0.0, 0.0, speed, speed, w0, w0, 0.0, 0.0])
     # the torque that holds the wheels' spin against rolling resistance is ~0 at the start
     blocks = {
-        "plant": sc.full_plant(p_full),
+        "plant": sc.full_plant(p_full, with_forces=False),
         "sensors": sc.robot_sensors(w, p_full, n_m, x0),
         "estimator": sc.pass_through_estimator(),
         "controller": sc.turning_controller(controller, p_model, np.asarray(
@@ -322,3 +322,21 @@ def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
     res.meta["wall_time_s"] = time.perf_counter() - t0  # type: ignore[index]
     return res, loop, {"controller_model": p_model, "n_control_ticks": n_c,
                        "n_mocap_ticks": n_m}
+
+
+def grid_starts_robot(n: int = 100, half_width: float = 2.0, seed: int = 13) -> list[Any]:
+    """The robot world's start grid: ``n`` seeded starts, ``x, y ~ U(-w, w)``, every heading.
+
+    Positions uniform in the box, headings uniform in ``(-pi, pi]`` (none within 1e-3 of 0,
+    where the sigma-process is undefined), from ``numpy.random.default_rng(seed)``.
+    """
+    from slipwmr.regulation import Start
+
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        x, y = rng.uniform(-half_width, half_width, 2)
+        h = rng.uniform(-math.pi, math.pi)
+        if abs(h) > 1e-3:
+            out.append(Start(float(x), float(y), float(h)))
+    return out

@@ -52,11 +52,12 @@ def _call(fn: ca.Function, avail: Mapping[str, Any]) -> list[Any]:
 # --- plant -------------------------------------------------------------------------------
 
 
-def full_plant(p_full: Mapping[str, float]) -> Block:
+def full_plant(p_full: Mapping[str, float], with_forces: bool = True) -> Block:
     """The full plant (Eqs. 1b, 2, 6, 10, 11; ``model_full_rhs``) plus the wheel angles.
 
     State ``[x0, y0, phi, eta', v1, v2, th1', th2', th1, th2]`` (the angles feed the
-    encoders); input the applied torques; signals the tyre forces and slips.
+    encoders); input the applied torques; signals the tyre forces and slips (unless
+    ``with_forces`` is false: the turning law's own signals carry them).
     """
     rhs, forces = gen.load("model_full_rhs"), gen.load("model_full_forces")
     x, u = ca.SX.sym("x", 10), ca.SX.sym("u", 2)
@@ -66,8 +67,10 @@ def full_plant(p_full: Mapping[str, float]) -> Block:
     sig = ca.Function("plant_sig", [x, p], [forces(x[:8], p)], ["x", "p_plant"], ["forces"])
     fport = gen.describe("model_full_forces").output("forces")
     return Block("plant", fn, _vec("model_full_rhs", "p", p_full), state_labels=X_LABELS,
-                 state_units=X_UNITS, out_labels=X_LABELS, out_units=X_UNITS, signals=sig,
-                 signal_labels=tuple(fport.labels), signal_units=tuple(fport.units),
+                 state_units=X_UNITS, out_labels=X_LABELS, out_units=X_UNITS,
+                 signals=sig if with_forces else None,
+                 signal_labels=tuple(fport.labels) if with_forces else (),
+                 signal_units=tuple(fport.units) if with_forces else (),
                  doc="full slip plant (Magic Formula tyres, wheel spin) + wheel angles")
 
 

@@ -1,0 +1,214 @@
+"""The robot's world (issue 13): blocks, sampling, sensors, parameters, bars."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from slipwmr import regulation as R
+from slipwmr import turning as T
+from slipwmr import world as W
+from slipwmr.errors import InvalidParameterError
+from slipwmr.params import RobotParams
+from slipwmr.world import scenarios as sc
+from slipwmr.world.params import (
+    Actuators,
+    Control,
+    ControllerModel,
+    Sensors,
+    World,
+    world_from_dict,
+)
+
+SHORT = W.RobotRegulation(t_final=2.0, record_every=10)
+
+
+# --- parameters ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("section", "key", "value", "rule"), [
+    ("control", "rate_hz", -1.0, "must be > 0"),
+    ("control", "delay_samples", 2, "0 or 1"),
+    ("control", "mode", "magic", "must be one of"),
+    ("actuators", "tau_max", 0.0, "must be > 0"),
+    ("actuators", "w_max", -3.0, "must be > 0"),
+    ("actuators", "servo_rate_hz", 0.0, "must be > 0"),
+    ("sensors", "gyro_noise", -1e-3, "standard deviation"),
+    ("sensors", "mocap_pos_noise", -1.0, "standard deviation"),
+    ("sensors", "velocity_noise", -1.0, "standard deviation"),
+    ("sensors", "encoder_cpr", 10.5, "positive integer"),
+    ("controller_model", "beta", 3.0, "must be < 0"),
+    ("controller_model", "m", -17.0, "must be > 0"),
+])
+def test_bad_settings_name_the_rule(section: str, key: str, value: object, rule: str) -> None:
+    with pytest.raises(InvalidParameterError, match=rule) as exc:
+        world_from_dict({section: {key: value}})
+    assert f"{section}.{key}" in str(exc.value)
+
+
+def test_unknown_key_is_refused() -> None:
+    with pytest.raises(InvalidParameterError, match="unknown key"):
+        world_from_dict({"sensors": {"gyro_nosie": 1.0}})
+
+
+def test_unstable_servo_gain_is_refused_by_the_derived_rule() -> None:
+    """kp so large that the bare wheel's sampled loop is unstable (Jury margins < 0)."""
+    robot = RobotParams()
+    Actuators().check_stable(robot)  # defaults are stable
+    with pytest.raises(InvalidParameterError, match="unstable for the bare wheel"):
+        Actuators(kp=10.0).check_stable(robot)
+    # small kp with a large ki: unstable too (the integral overtakes the damping)
+    with pytest.raises(InvalidParameterError, match="Jury"):
+        Actuators(kp=0.3, ki=200.0).check_stable(robot)
+
+
+def test_rates_must_divide_the_servo_rate() -> None:
+    with pytest.raises(InvalidParameterError, match="control.rate_hz"):
+        World(control=Control(rate_hz=300.0)).check(RobotParams(), 100.0)
+    with pytest.raises(InvalidParameterError, match="sensors.mocap_rate_hz"):
+        World(sensors=Sensors(mocap_rate_hz=70.0)).check(RobotParams(), 100.0)
+    assert World().check(RobotParams(), 100.0) == (10, 10)
+
+
+def test_controller_model_defaults_to_the_plant_with_tyre_slopes() -> None:
+    tyre = T.TyreParams(eps_v=0.05)
+    robot = RobotParams()
+    pf = tyre.p_full(robot)
+    m = sc.controller_model(World(), robot, pf, tyre.eps_v)
+    assert m["alpha"] == pytest.approx(pf["K1x"] * pf["K2x"] * pf["K3x"])
+    assert m["beta"] == pytest.approx(-pf["K1y"] * pf["K2y"] * pf["K3y"] / 2)
+    assert m["m"] == robot.m and m["eps_v"] == 0.05
+    w = World(controller_model=ControllerModel(m=20.0, alpha=100.0))
+    m2 = sc.controller_model(w, robot, pf, tyre.eps_v)
+    assert m2["m"] == 20.0 and m2["alpha"] == 100.0 and m2["I"] == robot.I
+
+
+# --- the ideal world is today's --------------------------------------------------------------
+
+
+def test_ideal_world_is_todays_regulation_bit_for_bit() -> None:
+    setup = R.Setup(sim=R.RegulationSim(t_final=5.0))
+    a = R.simulate_regulation("corrected", setup=setup)
+    b = W.simulate_regulation("corrected", setup=setup, world="ideal")
+    assert np.array_equal(a.result.x, b.result.x) and np.array_equal(a.result.sig, b.result.sig)
+    assert b.metrics["world"] == "ideal"
+
+
+def test_ideal_world_is_todays_turning_bit_for_bit() -> None:
+    sim = T.TurningSim(t_final=0.5)
+    a = T.simulate_turn(0.3, 2.0, sim=sim)
+    b = W.simulate_turn(0.3, 2.0, world="ideal", sim=sim)
+    assert np.array_equal(a.result.x, b.result.x) and np.array_equal(a.result.xc, b.result.xc)
+
+
+def test_unknown_world_is_refused() -> None:
+    with pytest.raises(InvalidParameterError, match="world"):
+        W.simulate_regulation(world="mars")
+
+
+# --- the robot world -------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def short_run() -> R.RegulationRun:
+    return W.simulate_regulation("corrected", robot_cfg=SHORT)
+
+
+def test_robot_run_is_seeded_and_reproducible(short_run: R.RegulationRun) -> None:
+    again = W.simulate_regulation("corrected", robot_cfg=SHORT)
+    assert np.array_equal(short_run.result.x, again.result.x)
+    other = replace(SHORT, world=World(sensors=Sensors(seed=1)))
+    diff = W.simulate_regulation("corrected", robot_cfg=other)
+    assert not np.array_equal(short_run.result.sig, diff.result.sig)
+
+
+def test_robot_metrics_say_where_everything_came_from(short_run: R.RegulationRun) -> None:
+    m = short_run.metrics
+    assert m["world"] == "robot" and m["control_rate_hz"] == 100.0
+    assert set(m["settings"]) == {"control", "actuators", "sensors", "controller_model"}
+    assert "motion capture" in m["sources"]["x0, y0, phi"]
+    assert "TRUE" in m["sources"]["v1, v2"]
+    assert "assumed 0" in m["sources"]["eta_dot"]
+    assert "integration_error_estimate" in m
+
+
+def test_sampled_law_is_held_and_delayed(short_run: R.RegulationRun) -> None:
+    """The force command changes only every 10 ticks (100 Hz) and starts one sample late."""
+    res = short_run.result
+    f = res["F_ref1"]  # the command applied in the row's tick, one row per sample
+    assert f[0] == 0.0 and f[1] != 0.0  # delay: the first sample's command is applied at 2nd
+    fast = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, t_final=0.1,
+                                                                record_every=1))
+    g = fast.result["F_ref1"]
+    changes = np.nonzero(np.diff(g))[0] + 1
+    assert changes.size > 0 and np.all(changes % 10 == 0)
+
+
+def test_mocap_is_held_between_frames() -> None:
+    run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, t_final=0.05,
+                                                                record_every=1))
+    x = run_.result["x0_m"]
+    changes = np.nonzero(np.diff(x))[0] + 1
+    assert changes.size >= 4 and np.all(changes % 10 == 0)
+    assert np.max(np.abs(x - run_.result["x0"])) < 5 * 5e-4 + 1e-3
+
+
+def test_encoder_speed_is_quantised() -> None:
+    run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, t_final=0.5))
+    step = 2 * math.pi / 4096 / 1e-3
+    w = run_.result["w_hat1"]
+    assert np.allclose(w / step, np.round(w / step), atol=1e-6)
+
+
+def test_swapping_a_block_changes_only_that_block() -> None:
+    """A noise-free sensors block in place of the default: mocap equals the truth."""
+    cfg = W.RobotRegulation(t_final=0.5, record_every=10).resolved()
+    start = R.Start()
+    x0 = np.array([*start.state(), 0, 0, 0, 0])
+    quiet = World(sensors=Sensors(mocap_pos_noise=0.0, mocap_heading_noise=0.0,
+                                  mocap_rate_hz=1000.0))
+    block = sc.robot_sensors(quiet, cfg.tyre.p_full(cfg.robot), 1, x0)
+    run_ = W.simulate_regulation("corrected", robot_cfg=replace(cfg), swap={"sensors": block})
+    res = run_.result
+    assert np.array_equal(res["x0_m"], res["x0"]) and np.array_equal(res["phi_m"], res["phi"])
+
+
+def test_servo_drive_saturates_the_torque() -> None:
+    w = World(actuators=Actuators(drive="servo", tau_max=0.05))
+    run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, world=w))
+    tau = run_.result.u
+    assert np.max(np.abs(tau)) <= 0.05 + 1e-12
+    assert np.max(np.abs(tau)) == pytest.approx(0.05)
+
+
+def test_step_halving_estimate_is_reported_and_small() -> None:
+    run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, t_final=5.0),
+                                 error_estimate=True)
+    est = run_.metrics["integration_error_estimate"]
+    assert est["final_position_diff_m"] < 1e-3 and est["final_heading_diff_rad"] < 1e-3
+    assert set(est["final_state_abs_diff"]) >= {"x0", "y0", "phi"}
+
+
+# --- bars (long) -------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_sec41_start_reaches_the_goal_in_the_robot_world() -> None:
+    m = W.simulate_regulation("corrected", error_estimate=True).metrics
+    assert not m["diverged"]
+    assert m["final_position_error_m"] <= 0.02 and m["final_heading_error_rad"] <= 0.02
+    est = m["integration_error_estimate"]
+    assert est["final_position_diff_m"] < 1e-3 and est["final_heading_diff_rad"] < 1e-3
+
+
+@pytest.mark.slow
+def test_sec41_start_with_the_plant_20_percent_heavier() -> None:
+    plant = RobotParams(m=17.0 * 1.2, I=0.537 * 1.2)
+    cfg = W.RobotRegulation(robot=plant, world=World(
+        controller_model=ControllerModel(m=17.0, I=0.537)))
+    m = W.simulate_regulation("corrected", robot_cfg=cfg).metrics
+    assert m["controller_model_used"]["m"] == 17.0
+    assert m["final_position_error_m"] <= 0.02 and m["final_heading_error_rad"] <= 0.02
