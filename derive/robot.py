@@ -174,7 +174,7 @@ def servo_stability_margins() -> sp.Matrix:
 phi_T = _sym("phi_T", "1", r"\varphi_T", "terminal phase: heading below which it may start",
              positive=True)
 p_T = _sym("p_T", "m", "p_T", "terminal phase: distance below which it may start", positive=True)
-k_T = _sym("k_T", "1/s", "k_T", "terminal phase: speed decay rate", positive=True)
+k_T = _sym("k_T", "1/s", "k_T", "terminal phase: parking rate (double pole)", positive=True)
 F1c = _sym("F1c", "N", "F^c_1", "wheel 1 force command")
 F2c = _sym("F2c", "N", "F^c_2", "wheel 2 force command")
 
@@ -194,18 +194,41 @@ def force_torque() -> sp.Matrix:
     return sp.Matrix([S.r * F1c + S.I_w * acc[1] / S.r, S.r * F2c + S.I_w * acc[2] / S.r])
 
 
+@cache
+def lateral_quasi_steady() -> sp.Expr:
+    """The lateral slip speed at which the lateral acceleration vanishes (Eq. 11 row 1).
+
+    ``eta'' = 0`` solved for ``eta'`` with the design model's lateral force (Eq. 8,
+    ``beta eta' (1/|v1| + 1/|v2|)``) and the commanded ``F1, F2``: the slow manifold of the
+    stiff lateral mode (rate ``~ 2 |beta| A / eps_v``). No sensor measures ``eta'``; this is
+    what the law is fed in its place (``sensors.lateral_source = "model"``).
+    """
+    f3 = model.design_plant_forces()[2]
+    acc = model.local_accelerations(sp.Matrix([f3, F1c, F2c]))[0]
+    sol = sp.solve(acc, S.eta_dot)
+    assert len(sol) == 1
+    return sol[0]
+
+
 def terminal_phase() -> sp.Matrix:
     """The terminal phase: ``[enter, F1, F2]``.
 
     ``enter = 1`` when ``|phi| < phi_T`` and ``sqrt(x0^2 + y0^2) < p_T`` (the runtime
-    latches it). Its law stops the robot: ``F_i = -(m/2) k_T v_i`` (each wheel brakes its
-    own speed; Eq. 11 with ``C v = 0`` at rest gives ``v_i ~ exp(-k_T t)``). It exists
-    because the sigma-process divides by ``z3 = phi``: with a measured heading whose noise
-    is comparable to ``phi`` the law's ``x3 = z1/z3`` and ``x4 = z4/z3`` lose their sign.
+    latches it). Its law parks the robot on its own line: ``F_i = -(m/2) (k_T^2 z2 +
+    2 k_T v_i)`` with ``z2 = x0 cos phi + y0 sin phi`` (Eq. 12): equal position terms on
+    both wheels (no yaw torque from them), each wheel damping its own speed, so with Eq. 11
+    at small speeds ``z2`` obeys ``z2'' + 2 k_T z2' + k_T^2 z2 = 0`` (critically damped).
+    It exists because the sigma-process divides by ``z3 = phi``: with a measured heading
+    and speeds whose noise is comparable to ``phi`` near the goal, the law's
+    ``x3 = z1/z3`` and ``x4 = z4/z3`` lose their sign and the robot overshoots.
     """
+    from derive import z_coordinates as zc
+
+    z2 = zc.z_of_state_eq12()[1]
     enter = sp.Piecewise((1, sp.And(sp.Abs(S.phi) < phi_T,
                                     sp.sqrt(S.x0**2 + S.y0**2) < p_T)), (0, True))
-    return sp.Matrix([enter, -S.m / 2 * k_T * S.v1, -S.m / 2 * k_T * S.v2])
+    return sp.Matrix([enter, -S.m / 2 * (k_T**2 * z2 + 2 * k_T * S.v1),
+                      -S.m / 2 * (k_T**2 * z2 + 2 * k_T * S.v2)])
 
 
 # --- (1c) sensors ----------------------------------------------------------------------------
@@ -314,12 +337,18 @@ def emit_specs() -> list[FunctionSpec]:
                      ("1b", "8", "11"), force_torque,
                      notes="ours: the regulation law's forces as motor torques (cascade)",
                      domain=(("v1", 0.1, 2.0), ("v2", 0.1, 2.0), ("eps_v", 1e-3, 1e-1))),
+        FunctionSpec("robot_lateral_qs",
+                     (port("x", list(S.X_DESIGN)), port("F_cmd", [F1c, F2c]),
+                      port("p", list(S.P_DESIGN))),
+                     (port("eta_dot", [lateral_quasi_steady()], ["eta_dot_qs"], ["m/s"]),),
+                     ("8", "11"), lateral_quasi_steady,
+                     notes="ours: the slow manifold of the lateral mode, fed to the law"),
         FunctionSpec("robot_terminal",
                      (port("x", list(S.X_DESIGN)), port("p", [phi_T, p_T, k_T, S.m])),
                      (port("terminal", terminal_phase(), ["enter", "F1", "F2"],
                            ["1", "N", "N"]),),
                      (), terminal_phase,
-                     notes="ours: latch condition and braking law near the goal"),
+                     notes="ours: latch condition and parking law near the goal"),
         FunctionSpec("robot_servo_margins",
                      (port("p", [kp_w, ki_w, Ts, J_w]),),
                      (port("margins", servo_stability_margins(),

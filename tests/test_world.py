@@ -131,7 +131,7 @@ def test_robot_metrics_say_where_everything_came_from(short_run: R.RegulationRun
     assert set(m["settings"]) == {"control", "actuators", "sensors", "controller_model"}
     assert "motion capture" in m["sources"]["x0, y0, phi"]
     assert "TRUE" in m["sources"]["v1, v2"]
-    assert "assumed 0" in m["sources"]["eta_dot"]
+    assert "slow manifold" in m["sources"]["eta_dot"]
     assert "integration_error_estimate" in m
 
 

@@ -58,6 +58,7 @@ extern "C" {
 #define casadi_f30 CASADI_PREFIX(f30)
 #define casadi_f31 CASADI_PREFIX(f31)
 #define casadi_f32 CASADI_PREFIX(f32)
+#define casadi_f33 CASADI_PREFIX(f33)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -3909,8 +3910,183 @@ CASADI_SYMBOL_EXPORT int robot_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* robot_mocap:(x[3],p[2],n[3])->(pose[3]) */
+/* robot_lateral_qs:(x[6],F_cmd[2],p[9])->(eta_dot) */
 static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16;
+  a00=arg[2]? arg[2][0] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=arg[2]? arg[2][8] : 0;
+  a03=casadi_sq(a02);
+  a03=casadi_sq(a03);
+  a04=4.;
+  a05=arg[2]? arg[2][4] : 0;
+  a06=(a04*a05);
+  a07=arg[2]? arg[2][3] : 0;
+  a08=casadi_sq(a07);
+  a06=(a06*a08);
+  a08=(a03*a06);
+  a09=(a01*a08);
+  a02=casadi_sq(a02);
+  a10=(a02*a06);
+  a11=arg[0]? arg[0][5] : 0;
+  a12=casadi_sq(a11);
+  a10=(a10*a12);
+  a13=(a01*a10);
+  a09=(a09+a13);
+  a13=arg[2]? arg[2][1] : 0;
+  a14=arg[0]? arg[0][4] : 0;
+  a15=casadi_sq(a14);
+  a15=casadi_sq(a15);
+  a15=(a13*a15);
+  a16=(a02*a15);
+  a09=(a09+a16);
+  a14=casadi_sq(a14);
+  a06=(a14*a06);
+  a01=(a01*a06);
+  a16=(a02*a01);
+  a09=(a09+a16);
+  a15=(a15*a12);
+  a09=(a09+a15);
+  a15=(a14*a13);
+  a16=(a03*a15);
+  a09=(a09+a16);
+  a01=(a01*a12);
+  a09=(a09+a01);
+  a01=arg[1]? arg[1][1] : 0;
+  a08=(a01*a08);
+  a09=(a09-a08);
+  a10=(a01*a10);
+  a09=(a09-a10);
+  a01=(a01*a06);
+  a06=(a02*a01);
+  a09=(a09-a06);
+  a11=casadi_sq(a11);
+  a11=casadi_sq(a11);
+  a15=(a15*a11);
+  a09=(a09-a15);
+  a01=(a01*a12);
+  a09=(a09-a01);
+  a11=(a02*a11);
+  a11=(a11*a13);
+  a09=(a09-a11);
+  a03=(a03*a12);
+  a03=(a03*a13);
+  a09=(a09-a03);
+  a09=(a00*a09);
+  a03=arg[2]? arg[2][7] : 0;
+  a04=(a04*a03);
+  a04=(a04*a07);
+  a07=(a02+a14);
+  a07=sqrt(a07);
+  a03=(a07*a13);
+  a11=(a02*a03);
+  a01=(a02+a12);
+  a01=sqrt(a01);
+  a13=(a01*a13);
+  a15=(a02*a13);
+  a11=(a11+a15);
+  a05=casadi_sq(a05);
+  a00=(a00*a05);
+  a07=(a07*a00);
+  a05=(a02*a07);
+  a11=(a11+a05);
+  a01=(a01*a00);
+  a02=(a02*a01);
+  a11=(a11+a02);
+  a13=(a14*a13);
+  a11=(a11+a13);
+  a14=(a14*a01);
+  a11=(a11+a14);
+  a03=(a03*a12);
+  a11=(a11+a03);
+  a12=(a12*a07);
+  a11=(a11+a12);
+  a04=(a04*a11);
+  a09=(a09/a04);
+  if (res[0]!=0) res[0][0]=a09;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_lateral_qs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_lateral_qs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_lateral_qs_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_lateral_qs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_lateral_qs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_lateral_qs_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_lateral_qs_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_lateral_qs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_lateral_qs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "F_cmd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_lateral_qs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "eta_dot";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_lateral_qs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_lateral_qs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_lateral_qs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_lateral_qs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_mocap:(x[3],p[2],n[3])->(pose[3]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2;
   a0=arg[0]? arg[0][0] : 0;
@@ -3934,7 +4110,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_mocap(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_mocap_checkout(void) {
@@ -4010,7 +4186,7 @@ CASADI_SYMBOL_EXPORT int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* robot_servo:(w_cmd[2],w_meas[2],xs[4],p_servo[6])->(tau[2],xs_next[4]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
@@ -4087,7 +4263,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_checkout(void) {
@@ -4167,7 +4343,7 @@ CASADI_SYMBOL_EXPORT int robot_servo_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* robot_servo_margins:(p[4])->(margins[4]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
   a00=arg[0]? arg[0][2] : 0;
@@ -4228,7 +4404,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins_checkout(void) {
@@ -4300,43 +4476,54 @@ CASADI_SYMBOL_EXPORT int robot_servo_margins_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* robot_terminal:(x[6],p[4])->(terminal[3]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2;
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[0]? arg[0][2] : 0;
-  a0=casadi_fabs(a0);
-  a1=arg[1]? arg[1][0] : 0;
-  a0=(a0<a1);
-  a1=arg[0]? arg[0][0] : 0;
-  a1=casadi_sq(a1);
-  a2=arg[0]? arg[0][1] : 0;
-  a2=casadi_sq(a2);
-  a1=(a1+a2);
-  a1=sqrt(a1);
-  a2=arg[1]? arg[1][1] : 0;
+  a1=casadi_fabs(a0);
+  a2=arg[1]? arg[1][0] : 0;
   a1=(a1<a2);
-  a0=(a0&&a1);
-  a1=1.;
-  a0=(a0?a1:0);
-  if (res[0]!=0) res[0][0]=a0;
-  a0=arg[1]? arg[1][2] : 0;
+  a2=arg[0]? arg[0][0] : 0;
+  a3=casadi_sq(a2);
+  a4=arg[0]? arg[0][1] : 0;
+  a5=casadi_sq(a4);
+  a3=(a3+a5);
+  a3=sqrt(a3);
+  a5=arg[1]? arg[1][1] : 0;
+  a3=(a3<a5);
+  a1=(a1&&a3);
+  a3=1.;
+  a1=(a1?a3:0);
+  if (res[0]!=0) res[0][0]=a1;
   a1=arg[1]? arg[1][3] : 0;
-  a0=(a0*a1);
-  a1=2.;
-  a0=(a0/a1);
-  a1=arg[0]? arg[0][4] : 0;
-  a1=(a0*a1);
+  a3=2.;
+  a1=(a1/a3);
+  a3=arg[1]? arg[1][2] : 0;
+  a5=casadi_sq(a3);
+  a6=cos(a0);
+  a2=(a2*a6);
+  a0=sin(a0);
+  a4=(a4*a0);
+  a2=(a2+a4);
+  a5=(a5*a2);
+  a3=(2.*a3);
+  a2=arg[0]? arg[0][4] : 0;
+  a2=(a3*a2);
+  a2=(a5+a2);
+  a2=(a1*a2);
+  a2=(-a2);
+  if (res[0]!=0) res[0][1]=a2;
+  a2=arg[0]? arg[0][5] : 0;
+  a3=(a3*a2);
+  a5=(a5+a3);
+  a1=(a1*a5);
   a1=(-a1);
-  if (res[0]!=0) res[0][1]=a1;
-  a1=arg[0]? arg[0][5] : 0;
-  a0=(a0*a1);
-  a0=(-a0);
-  if (res[0]!=0) res[0][2]=a0;
+  if (res[0]!=0) res[0][2]=a1;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int robot_terminal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_terminal_checkout(void) {
@@ -4410,7 +4597,7 @@ CASADI_SYMBOL_EXPORT int robot_terminal_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* robot_torque:(tau_cmd[2],tau_prev[2],p[3])->(tau[2]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[1]? arg[1][0] : 0;
@@ -4439,7 +4626,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_torque_checkout(void) {
@@ -4515,7 +4702,7 @@ CASADI_SYMBOL_EXPORT int robot_torque_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* robot_traction:(p[8])->(slopes[2]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1;
   a0=arg[0]? arg[0][0] : 0;
@@ -4536,7 +4723,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction_checkout(void) {
@@ -4608,7 +4795,7 @@ CASADI_SYMBOL_EXPORT int robot_traction_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* turning_controller:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4811,7 +4998,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_checkout(void) {
@@ -4889,7 +5076,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* turning_controller_dynamics:(x[8],xc[3],u[2],p[15],gains[9])->(xc_dot[3]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[4]? arg[4][0] : 0;
@@ -4941,7 +5128,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics_checkout(void) {
@@ -5021,7 +5208,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_dynamics_work_bytes(casadi_int *sz_a
 }
 
 /* turning_controller_eq66_printed:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5221,7 +5408,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_checkout(void) {
@@ -5299,7 +5486,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_work_bytes(casadi_int *
 }
 
 /* turning_laws:(x[8],xc[3],p[15],gains[9])->(laws[10]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5466,7 +5653,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws_checkout(void) {
@@ -5544,7 +5731,7 @@ CASADI_SYMBOL_EXPORT int turning_laws_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* turning_pure_rolling:(x[8],p[15],gains_pr[3])->(u[2]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[2]? arg[2][2] : 0;
@@ -5569,7 +5756,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling_checkout(void) {
@@ -5645,7 +5832,7 @@ CASADI_SYMBOL_EXPORT int turning_pure_rolling_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_sa_regulator:(x[8],xc[3],p[15],gains[9],gains_ref[2])->(u[2]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5842,7 +6029,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator_checkout(void) {
@@ -5922,7 +6109,7 @@ CASADI_SYMBOL_EXPORT int turning_sa_regulator_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_signals:(x[8],xc[3],u[2],p[15],gains[9])->(sig[19]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6168,7 +6355,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals_checkout(void) {
@@ -6248,7 +6435,7 @@ CASADI_SYMBOL_EXPORT int turning_signals_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* turning_tyre:(slip[2],p[15])->(tyre[4]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -6321,7 +6508,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre_checkout(void) {

@@ -359,6 +359,24 @@ int robot_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define robot_imu_SZ_RES 1
 #define robot_imu_SZ_IW 0
 #define robot_imu_SZ_W 0
+int robot_lateral_qs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_lateral_qs_checkout(void);
+void robot_lateral_qs_release(int mem);
+void robot_lateral_qs_incref(void);
+void robot_lateral_qs_decref(void);
+casadi_int robot_lateral_qs_n_in(void);
+casadi_int robot_lateral_qs_n_out(void);
+casadi_real robot_lateral_qs_default_in(casadi_int i);
+const char* robot_lateral_qs_name_in(casadi_int i);
+const char* robot_lateral_qs_name_out(casadi_int i);
+const casadi_int* robot_lateral_qs_sparsity_in(casadi_int i);
+const casadi_int* robot_lateral_qs_sparsity_out(casadi_int i);
+int robot_lateral_qs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_lateral_qs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_lateral_qs_SZ_ARG 3
+#define robot_lateral_qs_SZ_RES 1
+#define robot_lateral_qs_SZ_IW 0
+#define robot_lateral_qs_SZ_W 0
 int robot_mocap(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int robot_mocap_checkout(void);
 void robot_mocap_release(int mem);

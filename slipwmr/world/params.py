@@ -22,6 +22,7 @@ T = TypeVar("T")
 MODES: tuple[str, ...] = ("sampled", "continuous")
 WORLDS: tuple[str, ...] = ("ideal", "robot")
 DRIVES: tuple[str, ...] = ("torque", "servo")
+LATERAL: tuple[str, ...] = ("model", "zero", "truth")
 
 
 def _ratio(fast: float, slow: float, what: str) -> int:
@@ -45,10 +46,11 @@ class Control:
             (regulation, torque drive: the law's forces as torques evaluated inside every
             RK4 stage on the TRUE state: no sampling, no sensors, no delay; for comparison
             only, never the default).
-        terminal: regulation only: latch into the terminal phase (``robot_terminal``: the
-            robot brakes) once ``|phi| < terminal_heading`` and the distance is below
-            ``terminal_distance`` (measured). ``0`` disables it.
-        terminal_heading: [rad]; terminal_distance: [m]; terminal_rate: braking rate [1/s].
+        terminal: regulation only: latch into the terminal phase (``robot_terminal``:
+            the robot parks on its own line, critically damped at ``terminal_rate``) once
+            ``|phi| < terminal_heading`` and the distance is below ``terminal_distance``
+            (both measured). ``0`` disables it.
+        terminal_heading: [rad]; terminal_distance: [m]; terminal_rate: [1/s].
     """
 
     rate_hz: float = 0.0
@@ -56,8 +58,8 @@ class Control:
     mode: str = "sampled"
     terminal: int = 1
     terminal_heading: float = 0.01
-    terminal_distance: float = 0.01
-    terminal_rate: float = 1.0
+    terminal_distance: float = 0.05
+    terminal_rate: float = 0.5
 
     def __post_init__(self) -> None:
         check_finite(self)
@@ -156,8 +158,10 @@ class Sensors:
             sigma-process and turning laws need and no sensor measures (until an
             estimator exists).
         lateral_source: where the law's lateral slip speed ``eta_dot`` comes from:
-            ``"zero"`` (default: the controller assumes no lateral slip; the true one stays
-            below ~1e-3 m/s on stiff tyres) or ``"truth"`` (TRUE value + ``lateral_noise``).
+            ``"model"`` (default: the slow manifold of the controller's lateral dynamics,
+            ``robot_lateral_qs``; regulation with the torque drive), ``"zero"`` (the
+            controller assumes no lateral slip) or ``"truth"`` (TRUE value +
+            ``lateral_noise``; what the turning law uses unless ``"zero"``).
             Measured: the sigma-process fails from the Sec. 4.1 start with ``"truth"`` and
             3e-4 m/s of noise (its model turns ``eta_dot`` into a lateral force with slope
             ``2 beta / eps_v``, 1.3e4 N/(m/s) here).
@@ -176,7 +180,7 @@ class Sensors:
     mocap_pos_noise: float = 5e-4
     mocap_heading_noise: float = 1e-3
     velocity_noise: float = 1e-3
-    lateral_source: str = "zero"
+    lateral_source: str = "model"
     lateral_noise: float = 1e-4
     seed: int = 0
 
@@ -190,8 +194,8 @@ class Sensors:
                   "velocity_noise", "lateral_noise"):
             v = getattr(self, k)
             require(v >= 0, f"sensors.{k}", v, "must be >= 0 (a standard deviation)")
-        require(self.lateral_source in ("zero", "truth"), "sensors.lateral_source",
-                self.lateral_source, "must be 'zero' or 'truth'")
+        require(self.lateral_source in LATERAL, "sensors.lateral_source",
+                self.lateral_source, f"must be one of {list(LATERAL)}")
         require(float(self.seed).is_integer() and self.seed >= 0, "sensors.seed", self.seed,
                  "must be a non-negative integer")
 

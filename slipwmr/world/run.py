@@ -104,7 +104,8 @@ def regulation_loop(law: str, cfg: RobotRegulation, x_start: np.ndarray,
     else:
         blocks["controller"] = sc.regulation_force_controller(
             law, model, asdict(cfg.gains), n_c, c.delay_samples,
-            (c.terminal, c.terminal_heading, c.terminal_distance, c.terminal_rate))
+            (c.terminal, c.terminal_heading, c.terminal_distance, c.terminal_rate),
+            lateral_model=w.sensors.lateral_source == "model")
         blocks["actuators"] = sc.force_drive(w, model)
     blocks.update(swap or {})
     if w.control.mode == "continuous":

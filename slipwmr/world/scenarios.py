@@ -100,7 +100,7 @@ def robot_sensors(world: World, p_full: Mapping[str, float], n_mocap: int,
     take = xs[2] < 0.5
     pose = ca.if_else(take, moc(x[0:3], ca.vertcat(sig_p, sig_h), w[3:6]), xs[3:6])
     count = ca.if_else(xs[2] + 1 >= n_m - 0.5, 0, xs[2] + 1)
-    eta = x[3] if s.lateral_source == "truth" else ca.SX(0)
+    eta = x[3] if s.lateral_source == "truth" else ca.SX(0)  # "model": the law replaces it
     vel = ca.vertcat(eta, x[4:6]) + ca.vertcat(sig_l, sig_v, sig_v) * w[6:9]
     y = ca.vertcat(pose, vel, w_hat, reading)
     fn = ca.Function("sensors", [x, xs, up, w, p], [y, ca.vertcat(q, count, pose)],
@@ -118,9 +118,12 @@ def robot_sensors(world: World, p_full: Mapping[str, float], n_mocap: int,
                        f" {s.mocap_heading_noise:g} rad), held between frames",
         "v1, v2": f"TRUE plant state + white noise {s.velocity_noise:g} m/s per tick (no "
                   "sensor measures the wheel-centre speeds; no estimator yet)",
-        "eta_dot": ("assumed 0 by the controller (no sensor measures it)"
-                    if s.lateral_source == "zero" else
-                    f"TRUE plant state + white noise {s.lateral_noise:g} m/s per tick"),
+        "eta_dot": {"zero": "assumed 0 by the controller (no sensor measures it)",
+                    "model": "the controller model's slow manifold (robot_lateral_qs) at the "
+                             "measured v1, v2 and the last force command (no sensor measures "
+                             "it)",
+                    "truth": f"TRUE plant state + white noise {s.lateral_noise:g} m/s per "
+                             "tick"}[s.lateral_source],
         "th1_dot, th2_dot": f"wheel encoders, {s.encoder_cpr:g} counts/rev, differenced at "
                             f"{a.servo_rate_hz:g} Hz",
         "gyro, acc_x, acc_y": "IMU at the servo tick (recorded; no law reads it until an "
@@ -179,12 +182,16 @@ def regulation_controller(law: str, p_design: Mapping[str, float], gains: Mappin
 
 def regulation_force_controller(law: str, p_design: Mapping[str, float],
                                 gains: Mapping[str, float], n_control: int, delay: int,
-                                terminal: tuple[int, float, float, float]) -> Block:
+                                terminal: tuple[int, float, float, float],
+                                lateral_model: bool = True) -> Block:
     """The law's FORCE commands (``F1_cmd, F2_cmd`` of ``regulation_control_<law>``), sampled.
 
     With ``terminal = (on, heading, distance, rate)`` the block latches into the terminal
     phase (``robot_terminal``) the first sample the measured pose is inside the box and
-    from then on asks for the braking forces. State ``[count, F1, F2, buf1, buf2, latched]``.
+    from then on asks for the braking forces. With ``lateral_model`` the law is fed the
+    lateral slip speed of the slow manifold (``robot_lateral_qs`` at the measured ``v1, v2``
+    and the last force command) instead of the sensors' ``eta_dot``.
+    State ``[count, F1, F2, buf1, buf2, latched]``.
     """
     name = f"regulation_control_{law}"
     ctl, term = gen.load(name), gen.load("robot_terminal")
@@ -195,9 +202,13 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
     p = ca.SX.sym("p_ctl", npd + ng + 5)
     pd, g = p[:npd], p[npd:npd + ng]
     n_c, on, ph_t, p_t, k_t = (p[npd + ng + i] for i in range(5))
-    _, diag = ctl(xhat[:6], pd, g)
+    x6 = xhat[:6]
+    if lateral_model:
+        eta = gen.load("robot_lateral_qs")(x6, xk[1:3], pd)
+        x6 = ca.vertcat(xhat[0:3], eta, xhat[4:6])
+    _, diag = ctl(x6, pd, g)
     m = pd[0]
-    tout = term(xhat[:6], ca.vertcat(ph_t, p_t, k_t, m))
+    tout = term(x6, ca.vertcat(ph_t, p_t, k_t, m))
     run = xk[0] < 0.5
     latched = ca.logic_or(xk[5] > 0.5, ca.logic_and(run, ca.logic_and(on > 0.5, tout[0] > 0.5)))
     force = ca.if_else(latched, tout[1:3], ca.vertcat(diag[i1], diag[i2]))
@@ -206,7 +217,8 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
     fn = ca.Function("controller", [xhat, xk, p],
                      [out, ca.vertcat(count, out, buf, ca.if_else(latched, 1, 0))],
                      ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
-    sig = ca.Function("controller_sig", [xhat, p], [diag], ["xhat", "p_ctl"], ["diag"])
+    sig = ca.Function("controller_sig", [xhat, xk, p], [diag], ["xhat", "xk", "p_ctl"],
+                      ["diag"])
     dport = gen.describe(name).output("diag")
     pv = np.array([*_vec(name, "p", p_design), *_vec(name, "gains", gains), n_control,
                    *terminal])
