@@ -231,6 +231,37 @@ def terminal_phase() -> sp.Matrix:
                       -S.m / 2 * (k_T**2 * z2 + 2 * k_T * S.v2)])
 
 
+# --- a discrete-time correction of the turning observer (Eqs. 68-70, 73) ------------------
+
+T_c = _sym("T_c", "s", "T_c", "control sample period", positive=True)
+zeta_m = _sym("zeta_m", "1/s", r"\zeta_m", "measured zeta (Eq. 68) at this sample")
+
+
+@cache
+def observer_discrete() -> sp.Matrix:
+    """Eqs. 68-70, 73 for a sampled ``zeta``: ``[zeta_hat+, V_f+, V]``.
+
+    The continuous observer's injection ``V = -N sgn(zeta - zeta_hat)`` needs ``zeta`` at
+    every instant; sampled, ``zeta`` is a staircase and the switching turns each step into
+    a burst of ``+-N`` that the filter passes. Its discrete equivalent: over one sample with
+    the torques held, Eq. 68 gives ``zeta_{k+1} = zeta_k + T_c zeta_rate(tau_k, F3_avg)``,
+    so the injection that lands the estimate on the new measurement is the ``V`` solving
+    ``zeta_hat + T_c zeta_rate(tau, V) = zeta_m`` (the equivalent injection of Eq. 72 in
+    one step), saturated at ``+-N`` as Eq. 70 is; then ``zeta_hat+`` follows Eq. 69 with that
+    ``V`` and the filter (Eq. 73) is discretised by backward Euler.
+    """
+    from derive import observer
+
+    V = sp.Symbol("V_obs", real=True)
+    rate = observer.observer_rate_eq69(V)
+    v_eq = sp.solve(sp.Eq(S.zeta_hat + T_c * rate, zeta_m), V)
+    assert len(v_eq) == 1
+    v_sat = sp.Min(sp.Max(v_eq[0], -S.N_obs), S.N_obs)
+    zh = S.zeta_hat + T_c * rate.subs(V, v_sat)
+    vf = S.V_f + T_c / (S.T_f + T_c) * (v_sat - S.V_f)
+    return sp.Matrix([zh, vf, v_sat])
+
+
 # --- (1c) sensors ----------------------------------------------------------------------------
 
 
@@ -349,6 +380,14 @@ def emit_specs() -> list[FunctionSpec]:
                            ["1", "N", "N"]),),
                      (), terminal_phase,
                      notes="ours: latch condition and parking law near the goal"),
+        FunctionSpec("robot_observer",
+                     (port("zeta_m", [zeta_m]), port("xo", [S.zeta_hat, S.V_f]),
+                      port("u", [S.tau1, S.tau2]), port("p", list(S.P_FULL)),
+                      port("p_obs", [S.N_obs, S.T_f, T_c])),
+                     (port("xo_next", observer_discrete(), ["zeta_hat", "F3_hat", "V"],
+                           ["1/s", "N", "N"]),),
+                     ("68", "69", "70", "72", "73"), observer_discrete,
+                     notes="ours: one-step equivalent injection, saturated at N"),
         FunctionSpec("robot_servo_margins",
                      (port("p", [kp_w, ki_w, Ts, J_w]),),
                      (port("margins", servo_stability_margins(),

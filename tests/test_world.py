@@ -158,7 +158,7 @@ def test_mocap_is_held_between_frames() -> None:
 
 def test_encoder_speed_is_quantised() -> None:
     run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, t_final=0.5))
-    step = 2 * math.pi / 4096 / 1e-3
+    step = 2 * math.pi / 2**20 / 1e-3
     w = run_.result["w_hat1"]
     assert np.allclose(w / step, np.round(w / step), atol=1e-6)
 

@@ -59,6 +59,7 @@ extern "C" {
 #define casadi_f31 CASADI_PREFIX(f31)
 #define casadi_f32 CASADI_PREFIX(f32)
 #define casadi_f33 CASADI_PREFIX(f33)
+#define casadi_f34 CASADI_PREFIX(f34)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -4185,8 +4186,139 @@ CASADI_SYMBOL_EXPORT int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* robot_servo:(w_cmd[2],w_meas[2],xs[4],p_servo[6])->(tau[2],xs_next[4]) */
+/* robot_observer:(zeta_m,xo[2],u[2],p[15],p_obs[3])->(xo_next[3]) */
 static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12;
+  a00=arg[1]? arg[1][0] : 0;
+  a01=arg[4]? arg[4][2] : 0;
+  a02=arg[3]? arg[3][5] : 0;
+  a03=(a01/a02);
+  a04=arg[2]? arg[2][1] : 0;
+  a05=arg[3]? arg[3][3] : 0;
+  a06=(a04*a05);
+  a07=arg[2]? arg[2][0] : 0;
+  a08=(a07*a05);
+  a06=(a06-a08);
+  a08=arg[4]? arg[4][0] : 0;
+  a09=(-a08);
+  a10=arg[3]? arg[3][1] : 0;
+  a11=(a10*a02);
+  a12=arg[0]? arg[0][0] : 0;
+  a12=(a00-a12);
+  a11=(a11*a12);
+  a05=(a01*a05);
+  a07=(a07-a04);
+  a05=(a05*a07);
+  a11=(a11+a05);
+  a11=(a11/a02);
+  a05=arg[3]? arg[3][4] : 0;
+  a07=(a01*a05);
+  a11=(a11/a07);
+  a09=casadi_fmax(a09,a11);
+  a08=casadi_fmin(a08,a09);
+  a05=(a08*a05);
+  a05=(a05*a02);
+  a06=(a06+a05);
+  a03=(a03*a06);
+  a03=(a03/a10);
+  a00=(a00-a03);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[1]? arg[1][1] : 0;
+  a03=(a08-a00);
+  a03=(a01*a03);
+  a10=arg[4]? arg[4][1] : 0;
+  a01=(a01+a10);
+  a03=(a03/a01);
+  a00=(a00+a03);
+  if (res[0]!=0) res[0][1]=a00;
+  if (res[0]!=0) res[0][2]=a08;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_observer(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f21(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_observer_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_observer_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_observer_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_observer_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_observer_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_observer_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_observer_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_observer_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "zeta_m";
+    case 1: return "xo";
+    case 2: return "u";
+    case 3: return "p";
+    case 4: return "p_obs";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_observer_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "xo_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_observer_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s4;
+    case 4: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_observer_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_observer_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_observer_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_servo:(w_cmd[2],w_meas[2],xs[4],p_servo[6])->(tau[2],xs_next[4]) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
@@ -4263,7 +4395,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_checkout(void) {
@@ -4343,7 +4475,7 @@ CASADI_SYMBOL_EXPORT int robot_servo_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* robot_servo_margins:(p[4])->(margins[4]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
   a00=arg[0]? arg[0][2] : 0;
@@ -4404,7 +4536,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins_checkout(void) {
@@ -4476,7 +4608,7 @@ CASADI_SYMBOL_EXPORT int robot_servo_margins_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* robot_terminal:(x[6],p[4])->(terminal[3]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[0]? arg[0][2] : 0;
@@ -4523,7 +4655,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_terminal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_terminal_checkout(void) {
@@ -4597,7 +4729,7 @@ CASADI_SYMBOL_EXPORT int robot_terminal_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* robot_torque:(tau_cmd[2],tau_prev[2],p[3])->(tau[2]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[1]? arg[1][0] : 0;
@@ -4626,7 +4758,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_torque_checkout(void) {
@@ -4702,7 +4834,7 @@ CASADI_SYMBOL_EXPORT int robot_torque_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* robot_traction:(p[8])->(slopes[2]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1;
   a0=arg[0]? arg[0][0] : 0;
@@ -4723,7 +4855,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction_checkout(void) {
@@ -4795,7 +4927,7 @@ CASADI_SYMBOL_EXPORT int robot_traction_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* turning_controller:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -4998,7 +5130,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_checkout(void) {
@@ -5076,7 +5208,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* turning_controller_dynamics:(x[8],xc[3],u[2],p[15],gains[9])->(xc_dot[3]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[4]? arg[4][0] : 0;
@@ -5128,7 +5260,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics_checkout(void) {
@@ -5208,7 +5340,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_dynamics_work_bytes(casadi_int *sz_a
 }
 
 /* turning_controller_eq66_printed:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5408,7 +5540,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_checkout(void) {
@@ -5486,7 +5618,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_work_bytes(casadi_int *
 }
 
 /* turning_laws:(x[8],xc[3],p[15],gains[9])->(laws[10]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5653,7 +5785,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws_checkout(void) {
@@ -5731,7 +5863,7 @@ CASADI_SYMBOL_EXPORT int turning_laws_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* turning_pure_rolling:(x[8],p[15],gains_pr[3])->(u[2]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[2]? arg[2][2] : 0;
@@ -5756,7 +5888,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling_checkout(void) {
@@ -5832,7 +5964,7 @@ CASADI_SYMBOL_EXPORT int turning_pure_rolling_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_sa_regulator:(x[8],xc[3],p[15],gains[9],gains_ref[2])->(u[2]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6029,7 +6161,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator_checkout(void) {
@@ -6109,7 +6241,7 @@ CASADI_SYMBOL_EXPORT int turning_sa_regulator_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_signals:(x[8],xc[3],u[2],p[15],gains[9])->(sig[19]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6355,7 +6487,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals_checkout(void) {
@@ -6435,7 +6567,7 @@ CASADI_SYMBOL_EXPORT int turning_signals_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* turning_tyre:(slip[2],p[15])->(tyre[4]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -6508,7 +6640,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre_checkout(void) {

@@ -395,6 +395,24 @@ int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define robot_mocap_SZ_RES 1
 #define robot_mocap_SZ_IW 0
 #define robot_mocap_SZ_W 0
+int robot_observer(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_observer_checkout(void);
+void robot_observer_release(int mem);
+void robot_observer_incref(void);
+void robot_observer_decref(void);
+casadi_int robot_observer_n_in(void);
+casadi_int robot_observer_n_out(void);
+casadi_real robot_observer_default_in(casadi_int i);
+const char* robot_observer_name_in(casadi_int i);
+const char* robot_observer_name_out(casadi_int i);
+const casadi_int* robot_observer_sparsity_in(casadi_int i);
+const casadi_int* robot_observer_sparsity_out(casadi_int i);
+int robot_observer_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_observer_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_observer_SZ_ARG 5
+#define robot_observer_SZ_RES 1
+#define robot_observer_SZ_IW 0
+#define robot_observer_SZ_W 0
 int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int robot_servo_checkout(void);
 void robot_servo_release(int mem);

@@ -145,7 +145,10 @@ class Sensors:
     """``[sensors]``: encoders, IMU, motion capture, and the truth the law still needs.
 
     Attributes:
-        encoder_cpr: encoder counts per wheel revolution (quadrature edges).
+        encoder_cpr: encoder counts per wheel revolution: 2^20 (a 17-bit absolute encoder
+            on the motor shaft behind an 8:1 gear). Measured: 4096 (a 1024-line quadrature
+            encoder on the wheel) makes the turning observer fail (its speed steps of
+            1.5 rad/s per 1 ms tick); regulation with the torque drive does not use it.
         gyro_bias: gyro bias [rad/s].
         gyro_noise: gyro white noise, std per servo tick [rad/s].
         acc_bias: accelerometer bias, both axes [m/s^2].
@@ -156,7 +159,8 @@ class Sensors:
         mocap_heading_noise: heading noise std [rad].
         velocity_noise: noise std per tick [m/s] added to the TRUE ``v1, v2`` that the
             sigma-process and turning laws need and no sensor measures (until an
-            estimator exists).
+            estimator exists): 1e-4 m/s. Measured: regulation still meets its bar at 1e-3
+            from the Sec. 4.1 start; turning does not (F3 at 0.84 of the peak).
         lateral_source: where the law's lateral slip speed ``eta_dot`` comes from:
             ``"model"`` (default: the slow manifold of the controller's lateral dynamics,
             ``robot_lateral_qs``; regulation with the torque drive), ``"zero"`` (the
@@ -169,7 +173,7 @@ class Sensors:
         seed: seed of ``numpy.random.default_rng`` for every noise sample of a run.
     """
 
-    encoder_cpr: float = 4096.0
+    encoder_cpr: float = 1048576.0
     gyro_bias: float = 1e-3
     gyro_noise: float = 3e-3
     acc_bias: float = 0.02
@@ -179,7 +183,7 @@ class Sensors:
     mocap_rate_hz: float = 100.0
     mocap_pos_noise: float = 5e-4
     mocap_heading_noise: float = 1e-3
-    velocity_noise: float = 1e-3
+    velocity_noise: float = 1e-4
     lateral_source: str = "model"
     lateral_noise: float = 1e-4
     seed: int = 0

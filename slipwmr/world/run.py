@@ -219,14 +219,21 @@ class RobotTurning:
         sim: ``slipwmr.turning.TurningSim`` (``t_final``, ``record_every``; the tick
             is the servo rate, the RK4 sub-steps ``sim.substeps`` per tick).
         gains: ``slipwmr.turning.TurningGains`` (default the rule at the controller's mu).
-        euler_substeps: forward-Euler steps of the controller states per sample.
+        euler_substeps: 0 (default): the discrete-time observer ``robot_observer``;
+            ``n > 0``: the continuous observer by ``n`` forward-Euler steps per sample.
+        observer_filter_s: the observer filter's ``T_f`` in the robot world (replaces the
+            ideal world's 5 ms unless ``gains`` is given): the sampled observer
+            differentiates the measured ``zeta`` once per sample, and 50 ms averages its
+            noise (measured: 5 ms leaves 39 N rms of observer error at 1e-4 m/s of speed
+            noise, 50 ms 1.3 N).
     """
 
     robot: RobotParams = field(default_factory=RobotParams)
     world: World = field(default_factory=World)
     sim: Any = None
     gains: Any = None
-    euler_substeps: int = 10
+    euler_substeps: int = 0
+    observer_filter_s: float = 0.05
 
 
 def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "robot",
@@ -259,7 +266,8 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "robot",
     cm = w.controller_model.given()
     ctl_tyre = replace(tyre, mu=cm.get("mu", mu), eps_v=cm.get("eps_v", tyre.eps_v))
     ctl_robot = replace(robot, **{k: cm[k] for k in ("m", "I", "I_w", "b", "d", "r") if k in cm})
-    gains = cfg.gains or T.TurningGains.rule(ctl_tyre, ctl_robot)
+    gains = cfg.gains or replace(T.TurningGains.rule(ctl_tyre, ctl_robot),
+                                 T_f=cfg.observer_filter_s)
     peaks = T.tyre_peaks(tyre, robot)
     res, loop, info = _turn_result(controller, cfg, tyre, ctl_tyre, ctl_robot, gains, speed,
                                    int(sim.substeps), swap)
@@ -283,9 +291,14 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "robot",
 
 
 def turning_bars(m: Mapping[str, Any]) -> dict[str, bool]:
-    """Issue 13's turning bars: radius <= 1.05 x the tyre limit, |F3| >= 0.95 x peak."""
+    """Issue 13's turning bars: radius <= 1.05 x the tyre limit, |F3| >= 0.95 x peak.
+
+    Plus the speed held (rms error < 1 % of it, the ideal world's bar): a robot that slows
+    down turns inside the limit at its set speed and would meet the radius bar for free.
+    """
     return {"radius": bool(m["radius_over_limit"] <= 1.05),
-            "f3": bool(m["f3_steady_over_peak"] >= 0.95)}
+            "f3": bool(m["f3_steady_over_peak"] >= 0.95),
+            "speed": bool(m["speed_rms_error_m_s"] < 0.01 * m["speed_m_s"])}
 
 
 def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
@@ -294,6 +307,10 @@ def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
     from slipwmr import turning as T
 
     w = cfg.world
+    if w.sensors.lateral_source == "model":
+        # the slow manifold is the LINEAR design model's; turning runs at the tyre's peak,
+        # where it does not hold: the turning law reads the truth + lateral_noise instead
+        w = replace(w, sensors=replace(w.sensors, lateral_source="truth"))
     robot = cfg.robot
     sim = cfg.sim or T.TurningSim()
     n_c, n_m = w.check(robot, TURNING_RATE_HZ)

@@ -233,13 +233,15 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
 def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDArray[np.float64],
                        n_control: int, delay: int, t_control: float, xc0: NDArray[np.float64],
                        euler_substeps: int = 10) -> Block:
-    """The turning law sampled every ``n_control`` ticks; its states by forward Euler.
+    """The turning law sampled every ``n_control`` ticks, with its observer sampled too.
 
     ``turning_controller`` gives the torques from the measured state and the controller
-    states ``[s_int, zeta_hat, F3_hat]``; those advance by ``euler_substeps`` forward-Euler
-    steps of ``turning_controller_dynamics`` per sample on the held measurements (a
-    discrete-time observer running ``euler_substeps`` times faster than the law, as the
-    ideal world's 10 RK4 sub-steps do). State ``[count, tau1, tau2, buf1, buf2, xc]``.
+    states ``[s_int, zeta_hat, F3_hat]``. ``euler_substeps = 0`` (default): the observer
+    is the discrete-time correction ``robot_observer`` (one-step equivalent injection,
+    saturated at ``N``), updated with each new measurement before the law runs; ``> 0``:
+    the continuous observer by that many forward-Euler steps per sample on the held
+    measurements (measured to fail: the held ``zeta`` turns the switching into bursts).
+    State ``[count, tau1, tau2, buf1, buf2, xc]``.
     """
     ctl = gen.load("turning_controller" if controller == "esc"
                    else f"turning_controller_{controller}")
@@ -249,12 +251,21 @@ def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDA
     p = ca.SX.sym("p_ctl", npf + ng + 1)
     pm, g, n_c = p[:npf], p[npf:npf + ng], p[npf + ng]
     xc = xk[5:8]
-    tau = ctl(xhat, xc, pm, g)
-    h = t_control / euler_substeps
-    xc_new = xc
-    for _ in range(euler_substeps):
-        xc_new = xc_new + h * dyn(xhat, xc_new, tau, pm, g)
     run = xk[0] < 0.5
+    if euler_substeps > 0:
+        tau = ctl(xhat, xc, pm, g)
+        h = t_control / euler_substeps
+        xc_new = xc
+        for _ in range(euler_substeps):
+            xc_new = xc_new + h * dyn(xhat, xc_new, tau, pm, g)
+    else:  # the discrete-time observer (robot_observer), then the law on its estimate
+        zeta_m = gen.load("observer_zeta")(xhat, pm)
+        gl = list(gen.describe("turning_controller").input("gains").labels)
+        pobs = ca.vertcat(g[gl.index("N_obs")], g[gl.index("T_f")], t_control)
+        obs = gen.load("robot_observer")(zeta_m, xc[1:3], xk[1:3], pm, pobs)
+        s_rate = dyn(xhat, xc, xk[1:3], pm, g)[0]
+        xc_new = ca.vertcat(xc[0] + t_control * s_rate, obs[0], obs[1])
+        tau = ctl(xhat, xc_new, pm, g)
     out, buf = _hold(run, tau, xk[1:3], xk[3:5], delay)
     xc_next = ca.if_else(run, xc_new, xc)
     count = ca.if_else(xk[0] + 1 >= n_c - 0.5, 0, xk[0] + 1)
