@@ -212,3 +212,51 @@ def test_sec41_start_with_the_plant_20_percent_heavier() -> None:
     m = W.simulate_regulation("corrected", robot_cfg=cfg).metrics
     assert m["controller_model_used"]["m"] == 17.0
     assert m["final_position_error_m"] <= 0.02 and m["final_heading_error_rad"] <= 0.02
+
+
+# --- CLI ------------------------------------------------------------------------------------------
+
+
+def test_cli_robot_regulate_writes_the_world_fields(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import argparse
+    import json
+
+    from slipwmr.world import cli
+
+    toml = tmp_path / "p.toml"
+    toml.write_text("[control]\nrate_hz = 50.0\n[sensors]\nseed = 3\n[sim]\nt_final = 1.0\n")
+    args = argparse.Namespace(params=toml, t_final=None, law="corrected", x0=-2.0, y0=-1.0,
+                              phi0=math.pi / 2, out=tmp_path / "out")
+    assert cli.regulate(args) == 0
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert m["world"] == "robot" and m["control_rate_hz"] == 50.0
+    assert m["settings"]["sensors"]["seed"] == 3
+    assert m["integration_error_estimate"]["final_position_diff_m"] < 1e-3
+    assert (tmp_path / "out" / "trajectory.csv").exists()
+
+
+def test_cli_bad_toml_writes_nothing(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import argparse
+
+    from slipwmr.world import cli
+
+    toml = tmp_path / "p.toml"
+    toml.write_text("[actuators]\ntau_max = 0.0\n")
+    args = argparse.Namespace(params=toml, t_final=1.0, law="corrected", x0=-2.0, y0=-1.0,
+                              phi0=1.0, out=tmp_path / "out")
+    with pytest.raises(InvalidParameterError, match="actuators.tau_max"):
+        cli.regulate(args)
+    assert not (tmp_path / "out").exists()
+    toml.write_text("[sensors]\ngyro_noise = -1.0\n")
+    with pytest.raises(InvalidParameterError, match="sensors.gyro_noise"):
+        cli.regulate(args)
+    toml.write_text("[control]\nrate_hz = 0.0\n[warp]\nx = 1\n")
+    with pytest.raises(InvalidParameterError, match="unknown section"):
+        cli.regulate(args)
+
+
+@pytest.mark.slow
+def test_turning_in_the_robot_world_meets_its_bars() -> None:
+    m = W.simulate_turn(0.5, 2.0, error_estimate=True).metrics
+    assert all(m["bars_robot"].values()), m["bars_robot"]
+    assert m["integration_error_estimate"]["radius_rel_diff"] < 5e-3

@@ -1,0 +1,137 @@
+"""``slipwmr regulate --world robot`` and ``slipwmr turn --world robot``.
+
+The parsers live in :mod:`slipwmr.regulation` and :mod:`slipwmr.turning`; their ``run``
+dispatches here when ``args.world == "robot"``. Outputs (``trajectory.csv``,
+``metrics.json``) are written into a temporary sibling folder and moved in at the end, so
+the folder is whole or untouched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+from slipwmr.errors import DivergenceError, InvalidParameterError
+from slipwmr.params import RegulationGains, RobotParams, load_toml, override
+from slipwmr.world.params import WORLD_SECTIONS, world_from_dict
+from slipwmr.world.run import RobotRegulation, RobotTurning, simulate_regulation, simulate_turn
+
+REGULATION_SECTIONS = ("robot", "tyre", "regulation", "sim", *WORLD_SECTIONS)
+TURNING_SECTIONS = ("robot", "tyre", "turning", "sim", *WORLD_SECTIONS)
+
+
+def _sections(path: Path | None, known: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    data = load_toml(path) if path is not None else {}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise InvalidParameterError(f"{path}: unknown section(s) {unknown} for the robot "
+                                    f"world; known: {sorted(known)}")
+    return data
+
+
+def regulation_from_toml(path: Path | None) -> RobotRegulation:
+    """``[robot] [tyre] [regulation] [sim] [control] [actuators] [sensors]
+    [controller_model]`` -> :class:`RobotRegulation` (``[sim]``: ``t_final``,
+    ``record_every``).
+
+    Raises:
+        InvalidParameterError: unknown section or key, or a value breaking a rule.
+    """
+    from slipwmr.turning import TyreParams
+    from slipwmr.world.run import ROBOT_EPS_V
+
+    data = _sections(path, REGULATION_SECTIONS)
+    sim = dict(data.get("sim", {}))
+    bad = sorted(set(sim) - {"t_final", "record_every"})
+    if bad:
+        raise InvalidParameterError(f"[sim] has unknown key(s) {bad} in the robot world; "
+                                    "known: ['record_every', 't_final']")
+    cfg = RobotRegulation(robot=override(RobotParams(), data.get("robot"), "robot"),
+                          tyre=override(TyreParams(eps_v=ROBOT_EPS_V), data.get("tyre"), "tyre"),
+                          gains=override(RegulationGains(), data.get("regulation"), "regulation"),
+                          world=world_from_dict(data))
+    if "t_final" in sim:
+        t = sim["t_final"]
+        if not isinstance(t, (int, float)) or isinstance(t, bool) or not (
+                math.isfinite(t) and t > 0):
+            raise InvalidParameterError(f"sim.t_final = {t!r}: must be > 0")
+        cfg = replace(cfg, t_final=float(t))
+    if "record_every" in sim:
+        r = sim["record_every"]
+        if not isinstance(r, int) or isinstance(r, bool) or r < 1:
+            raise InvalidParameterError(f"sim.record_every = {r!r}: must be an integer >= 1")
+        cfg = replace(cfg, record_every=r)
+    return cfg
+
+
+def _write(out_dir: Path, res: Any, metrics: dict[str, Any]) -> None:
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        res.to_csv(tmp / "trajectory.csv")
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True,
+                                                     default=str) + "\n")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for f in tmp.iterdir():
+            shutil.move(str(f), str(out_dir / f.name))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def regulate(args: argparse.Namespace) -> int:
+    """``slipwmr regulate --world robot``: one run with its error estimate; 3 if diverged."""
+    from slipwmr.regulation import Start
+
+    cfg = regulation_from_toml(getattr(args, "params", None))
+    if getattr(args, "t_final", None) is not None:
+        cfg = replace(cfg, t_final=float(args.t_final))
+    if args.law == "baseline":
+        raise InvalidParameterError("--law baseline runs in the ideal world only")
+    start = Start(args.x0, args.y0, args.phi0)
+    t0 = time.perf_counter()
+    run_ = simulate_regulation(args.law, start, world="robot", robot_cfg=cfg,
+                               error_estimate=True)
+    m = run_.metrics
+    m["setup"] = {"robot": asdict(cfg.robot), "tyre": asdict(cfg.resolved().tyre),
+                  "regulation": asdict(cfg.resolved().gains)}
+    _write(args.out, run_.result, m)
+    print(f"regulate --world robot --law {args.law}: final position error "
+          f"{m['final_position_error_m']:.4g} m, heading error "
+          f"{m['final_heading_error_rad']:.4g} rad, {time.perf_counter() - t0:.1f} s -> "
+          f"{args.out}")
+    if m["diverged"]:
+        raise DivergenceError(f"law {args.law!r} diverged at t = {m['diverged_at_s']:.4g} s "
+                              f"({m['divergence_reason']}) in the robot world",
+                              t=float(m["diverged_at_s"]), state=run_.result.divergence.state,
+                              partial=run_.result)
+    return 0
+
+
+def turn(args: argparse.Namespace) -> int:
+    """``slipwmr turn --world robot``: one run with its error estimate."""
+    data = _sections(getattr(args, "params", None), TURNING_SECTIONS)
+    from slipwmr.turning import TurningSim
+
+    sim = TurningSim(t_final=float(getattr(args, "t_final", None) or 10.0))
+    cfg = RobotTurning(robot=override(RobotParams(), data.get("robot"), "robot"),
+                       world=world_from_dict(data), sim=sim)
+    mu = args.mu if getattr(args, "mu", None) is not None else 0.3
+    speed = args.speed if getattr(args, "speed", None) is not None else 2.0
+    controller = getattr(args, "controller", "esc")
+    t0 = time.perf_counter()
+    run_ = simulate_turn(mu, speed, world="robot", controller=controller, robot_cfg=cfg,
+                         error_estimate=True)
+    m = run_.metrics
+    _write(args.out, run_.result, m)
+    print(f"turn --world robot: mu {mu}, v {speed}: radius {m['steady_radius_m']:.4g} m "
+          f"({m['radius_over_limit']:.4f} x limit), |F3| {m['f3_steady_over_peak']:.4f} x peak, "
+          f"{time.perf_counter() - t0:.1f} s -> {args.out}")
+    return 0
