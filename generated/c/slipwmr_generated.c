@@ -60,6 +60,8 @@ extern "C" {
 #define casadi_f32 CASADI_PREFIX(f32)
 #define casadi_f33 CASADI_PREFIX(f33)
 #define casadi_f34 CASADI_PREFIX(f34)
+#define casadi_f35 CASADI_PREFIX(f35)
+#define casadi_f36 CASADI_PREFIX(f36)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -74,6 +76,7 @@ extern "C" {
 #define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s11 CASADI_PREFIX(s11)
 #define casadi_s12 CASADI_PREFIX(s12)
+#define casadi_s13 CASADI_PREFIX(s13)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -104,6 +107,15 @@ casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
 
+casadi_real casadi_fabs(casadi_real x) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>0 ? x : -x;
+#else
+  return fabs(x);
+#endif
+}
+
 casadi_real casadi_fmax(casadi_real x, casadi_real y) {
 /* Pre-c99 compatibility */
 #if __STDC_VERSION__ < 199901L
@@ -119,15 +131,6 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) {
   return x<y ? x : y;
 #else
   return fmin(x, y);
-#endif
-}
-
-casadi_real casadi_fabs(casadi_real x) {
-/* Pre-c99 compatibility */
-#if __STDC_VERSION__ < 199901L
-  return x>0 ? x : -x;
-#else
-  return fabs(x);
 #endif
 }
 
@@ -149,10 +152,11 @@ static const casadi_int casadi_s5[3] = {1, 1, 1};
 static const casadi_int casadi_s6[3] = {4, 1, 1};
 static const casadi_int casadi_s7[3] = {5, 1, 1};
 static const casadi_int casadi_s8[3] = {20, 1, 1};
-static const casadi_int casadi_s9[3] = {7, 1, 1};
-static const casadi_int casadi_s10[3] = {3, 1, 1};
-static const casadi_int casadi_s11[3] = {10, 1, 1};
-static const casadi_int casadi_s12[3] = {19, 1, 1};
+static const casadi_int casadi_s9[3] = {24, 1, 1};
+static const casadi_int casadi_s10[3] = {7, 1, 1};
+static const casadi_int casadi_s11[3] = {3, 1, 1};
+static const casadi_int casadi_s12[3] = {10, 1, 1};
+static const casadi_int casadi_s13[3] = {19, 1, 1};
 
 /* model_design_forces:(x[6],u[2],p[9])->(forces[6]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -2650,8 +2654,924 @@ CASADI_SYMBOL_EXPORT int regulation_control_paper_work_bytes(casadi_int *sz_arg,
   return 0;
 }
 
-/* regulation_sigma:(x[6],p[9])->(sigma[4]) */
+/* regulation_control_phased:(x[6],xc[2],p[9],gains[5])->(th_dot[2],xc_dot[2],diag[24]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104;
+  a000=0.;
+  a001=arg[1]? arg[1][1] : 0;
+  a001=(a000<a001);
+  a002=arg[0]? arg[0][0] : 0;
+  a003=casadi_sq(a002);
+  a004=arg[0]? arg[0][1] : 0;
+  a005=casadi_sq(a004);
+  a003=(a003+a005);
+  a003=sqrt(a003);
+  a005=arg[0]? arg[0][2] : 0;
+  a006=casadi_fabs(a005);
+  a007=arg[2]? arg[2][3] : 0;
+  a008=(a006*a007);
+  a003=(a003+a008);
+  a008=arg[2]? arg[2][8] : 0;
+  a009=arg[3]? arg[3][0] : 0;
+  a010=(a008*a009);
+  a011=arg[2]? arg[2][0] : 0;
+  a010=(a010*a011);
+  a012=arg[2]? arg[2][4] : 0;
+  a013=(2.*a012);
+  a014=(a010*a013);
+  a015=arg[3]? arg[3][2] : 0;
+  a016=arg[2]? arg[2][7] : 0;
+  a017=(2.*a016);
+  a010=(a017+a010);
+  a018=arg[3]? arg[3][1] : 0;
+  a019=(a018-a015);
+  a010=(a010*a019);
+  a010=(a015/a010);
+  a010=casadi_fabs(a010);
+  a014=(a014*a010);
+  a003=(a003-a014);
+  a014=(a003<=a000);
+  a010=(a001||a014);
+  a019=arg[2]? arg[2][6] : 0;
+  a020=arg[0]? arg[0][4] : 0;
+  a021=(a019*a020);
+  a022=8.6361685550944446e-78;
+  a023=casadi_fabs(a020);
+  a023=(a022<a023);
+  a024=casadi_sq(a008);
+  a025=casadi_sq(a020);
+  a026=(a024+a025);
+  a026=sqrt(a026);
+  a027=casadi_sq(a012);
+  a028=(a027*a011);
+  a029=arg[2]? arg[2][1] : 0;
+  a030=(a028+a029);
+  a031=(1./a029);
+  a031=(a031/a011);
+  a032=(a030*a031);
+  a032=(a032/a008);
+  a032=(a032*a016);
+  a033=arg[0]? arg[0][3] : 0;
+  a034=(a033*a011);
+  a035=(a012/a007);
+  a036=(a034*a035);
+  a037=casadi_sq(a007);
+  a038=(a029/a037);
+  a039=2.;
+  a040=(a038/a039);
+  a041=(a040*a020);
+  a041=(a036+a041);
+  a042=(a028/a037);
+  a043=(a042/a039);
+  a044=(a043*a020);
+  a041=(a041+a044);
+  a044=arg[0]? arg[0][5] : 0;
+  a040=(a040*a044);
+  a041=(a041-a040);
+  a043=(a043*a044);
+  a041=(a041-a043);
+  a043=(a032*a041);
+  a040=(a034/a007);
+  a045=4.;
+  a046=(a044/a045);
+  a047=(a040*a046);
+  a048=(a020/a045);
+  a040=(a048*a040);
+  a049=casadi_sq(a044);
+  a050=(a011/a045);
+  a051=(a012/a037);
+  a052=(a050*a051);
+  a053=(a049*a052);
+  a054=(a040+a053);
+  a047=(a047-a054);
+  a054=(a050*a020);
+  a051=(a051*a054);
+  a051=(a051*a044);
+  a047=(a047+a051);
+  a051=(a043+a047);
+  a055=(a011/a039);
+  a056=(a055*a020);
+  a057=(a055*a044);
+  a058=(a056+a057);
+  a032=(a032*a058);
+  a051=(a051+a032);
+  a051=(a026*a051);
+  a023=(a023?a051:0);
+  a023=(a021+a023);
+  a051=arg[2]? arg[2][5] : 0;
+  a051=(a019*a051);
+  a023=(a023/a051);
+  a023=(a010?a023:0);
+  a032=(!a010);
+  a059=arg[1]? arg[1][0] : 0;
+  a059=(a000<a059);
+  a060=(a006*a009);
+  a061=(a007/a029);
+  a038=(a038/a045);
+  a045=(a038*a044);
+  a046=(a042*a046);
+  a062=(a045+a046);
+  a050=(a050*a044);
+  a054=(a054+a050);
+  a062=(a062+a054);
+  a038=(a038*a020);
+  a062=(a062-a038);
+  a036=(a036/a039);
+  a062=(a062-a036);
+  a042=(a042*a048);
+  a062=(a062-a042);
+  a048=(a061*a062);
+  a056=(a035*a056);
+  a034=(a034+a056);
+  a057=(a035*a057);
+  a034=(a034-a057);
+  a057=(a012/a029);
+  a056=(a034*a057);
+  a050=(a048+a056);
+  a038=(a038+a036);
+  a038=(a038+a042);
+  a038=(a038+a054);
+  a038=(a038-a045);
+  a038=(a038-a046);
+  a046=(a061*a038);
+  a050=(a050-a046);
+  a050=casadi_fabs(a050);
+  a060=(a060-a050);
+  a050=(a000<=a060);
+  a006=(a006/a011);
+  a006=(a006*a017);
+  a006=(a006/a009);
+  a017=(a005*a012);
+  a046=sin(a005);
+  a045=(a046*a002);
+  a054=(a017-a045);
+  a042=cos(a005);
+  a036=(a042*a004);
+  a054=(a054+a036);
+  a063=(a054*a015);
+  a042=(a042*a002);
+  a046=(a046*a004);
+  a042=(a042+a046);
+  a046=(a042*a018);
+  a004=(a046*a005);
+  a004=(a063+a004);
+  a002=(a017*a015);
+  a004=(a004-a002);
+  a004=casadi_fabs(a004);
+  a006=(a006+a004);
+  a004=(a006<a000);
+  a050=(a050&&a004);
+  a004=(a059||a050);
+  a002=(a027/a029);
+  a064=(a038*a002);
+  a065=casadi_sq(a062);
+  a031=(2.*a031);
+  a031=(a031*a037);
+  a066=(a065*a031);
+  a067=(2.*a062);
+  a068=(a056/a011);
+  a068=(a068*a007);
+  a067=(a067*a068);
+  a069=(a066+a067);
+  a070=(2.*a038);
+  a068=(a068*a070);
+  a069=(a069+a068);
+  a071=casadi_sq(a038);
+  a072=casadi_sq(a011);
+  a073=(a071/a072);
+  a073=(a024+a073);
+  a074=casadi_sq(a007);
+  a074=casadi_sq(a074);
+  a075=casadi_sq(a029);
+  a074=(a074/a075);
+  a076=(a071*a074);
+  a073=(a073+a076);
+  a076=(a065/a072);
+  a073=(a073+a076);
+  a076=(a065*a074);
+  a073=(a073+a076);
+  a076=(a062*a070);
+  a072=(a076/a072);
+  a073=(a073+a072);
+  a074=(a074*a076);
+  a073=(a073-a074);
+  a013=(a013*a062);
+  a074=(a034/a075);
+  a076=casadi_sq(a007);
+  a076=(a007*a076);
+  a074=(a074*a076);
+  a013=(a013*a074);
+  a073=(a073+a013);
+  a070=(a070*a074);
+  a070=(a070*a012);
+  a073=(a073-a070);
+  a075=(a037/a075);
+  a075=(a075*a027);
+  a027=casadi_sq(a034);
+  a075=(a075*a027);
+  a073=(a073+a075);
+  a069=(a069+a073);
+  a031=(a071*a031);
+  a069=(a069-a031);
+  a069=sqrt(a069);
+  a069=(a016/a069);
+  a075=(a064*a069);
+  a027=(a075/a039);
+  a070=(a062*a018);
+  a074=(a070/a039);
+  a013=(a038*a018);
+  a076=(a013/a039);
+  a074=(a074+a076);
+  a076=(a034/a005);
+  a072=(a076*a015);
+  a077=(a072/a039);
+  a074=(a074+a077);
+  a028=(a028/a029);
+  a028=(a028*a034);
+  a028=(a028*a018);
+  a028=(a028*a005);
+  a077=(a028/a039);
+  a074=(a074+a077);
+  a077=(a015/a005);
+  a036=(a036-a045);
+  a036=(a077*a036);
+  a046=(a046+a036);
+  a046=(a011*a046);
+  a036=(a058+a046);
+  a045=arg[3]? arg[3][3] : 0;
+  a045=(a045/a039);
+  a078=(a036*a045);
+  a074=(a074+a078);
+  a077=(a042*a077);
+  a078=(a048*a055);
+  a079=(a077*a078);
+  a074=(a074+a079);
+  a079=casadi_sq(a005);
+  a063=(a063/a079);
+  a078=(a078*a063);
+  a074=(a074+a078);
+  a078=(a042*a072);
+  a078=(a078*a057);
+  a080=(a078*a055);
+  a074=(a074+a080);
+  a080=(a063*a056);
+  a081=(a080*a055);
+  a074=(a074+a081);
+  a081=(a013*a061);
+  a082=(a081*a054);
+  a082=(a082*a055);
+  a074=(a074+a082);
+  a061=(a070*a061);
+  a082=(a017*a061);
+  a082=(a082*a055);
+  a074=(a074+a082);
+  a082=-5.0000000000000000e-01;
+  a055=(a082/a029);
+  a055=(a055*a054);
+  a055=(a055*a034);
+  a055=(a055*a018);
+  a055=(a055*a012);
+  a055=(a055*a011);
+  a074=(a074+a055);
+  a055=(a082/a029);
+  a055=(a055*a054);
+  a055=(a055*a062);
+  a055=(a055*a018);
+  a055=(a055*a007);
+  a055=(a055*a011);
+  a074=(a074+a055);
+  a055=(a082/a029);
+  a055=(a055*a042);
+  a055=(a055/a005);
+  a055=(a055*a038);
+  a055=(a055*a015);
+  a055=(a055*a007);
+  a055=(a055*a011);
+  a074=(a074+a055);
+  a055=(a082/a029);
+  a055=(a055*a054);
+  a055=(a055/a079);
+  a055=(a055*a038);
+  a055=(a055*a015);
+  a055=(a055*a007);
+  a055=(a055*a011);
+  a074=(a074+a055);
+  a082=(a082/a029);
+  a082=(a082*a038);
+  a082=(a082*a018);
+  a082=(a082*a005);
+  a082=(a082*a007);
+  a082=(a082*a012);
+  a082=(a082*a011);
+  a074=(a074+a082);
+  a082=(a027+a074);
+  a055=(a029/a007);
+  a083=(a005*a009);
+  a083=(a083-a056);
+  a083=(a055*a083);
+  a084=(a041+a083);
+  a085=arg[3]? arg[3][4] : 0;
+  a085=(a085/a039);
+  a086=(a084*a085);
+  a082=(a082+a086);
+  a087=(a038*a009);
+  a088=(a087/a039);
+  a082=(a082+a088);
+  a071=(a057*a071);
+  a089=(a071/a039);
+  a082=(a082+a089);
+  a031=(a031+a073);
+  a031=(a031-a066);
+  a031=(a031-a067);
+  a031=(a031-a068);
+  a031=sqrt(a031);
+  a031=(a016/a031);
+  a068=(a031*a064);
+  a067=(a068/a039);
+  a082=(a082+a067);
+  a002=(a062*a002);
+  a066=(a002*a031);
+  a073=(a066/a039);
+  a082=(a082-a073);
+  a090=(a002*a069);
+  a091=(a090/a039);
+  a082=(a082-a091);
+  a092=(a034/a007);
+  a002=(a002*a092);
+  a093=(a002/a039);
+  a082=(a082-a093);
+  a064=(a092*a064);
+  a094=(a064/a039);
+  a082=(a082-a094);
+  a035=(a035*a034);
+  a095=(a035/a011);
+  a096=(a095*a031);
+  a097=(a096/a039);
+  a082=(a082-a097);
+  a095=(a095*a069);
+  a098=(a095/a039);
+  a082=(a082-a098);
+  a092=(a092/a029);
+  a099=casadi_sq(a012);
+  a099=(a012*a099);
+  a092=(a092*a099);
+  a031=(a092*a031);
+  a099=(a031/a039);
+  a082=(a082-a099);
+  a092=(a092*a069);
+  a069=(a092/a039);
+  a082=(a082-a069);
+  a100=(a062*a009);
+  a101=(a100/a039);
+  a082=(a082-a101);
+  a057=(a057*a065);
+  a065=(a057/a039);
+  a082=(a082-a065);
+  a035=(a035*a009);
+  a102=(a035/a039);
+  a082=(a082-a102);
+  a053=(a082+a053);
+  a103=-2.5000000000000000e-01;
+  a104=(a103/a007);
+  a104=(a104*a033);
+  a104=(a104*a044);
+  a104=(a104*a011);
+  a040=(a040+a104);
+  a103=(a103/a037);
+  a103=(a103*a020);
+  a103=(a103*a044);
+  a103=(a103*a012);
+  a103=(a103*a011);
+  a040=(a040+a103);
+  a053=(a053+a040);
+  a103=(a053*a026);
+  a103=(a021-a103);
+  a103=(a103/a051);
+  a103=(a004?a103:0);
+  a020=(!a004);
+  a073=(a073+a091);
+  a073=(a073+a093);
+  a073=(a073+a094);
+  a073=(a073+a097);
+  a073=(a073+a098);
+  a073=(a073+a099);
+  a073=(a073+a069);
+  a073=(a073+a101);
+  a073=(a073+a065);
+  a073=(a073+a102);
+  a073=(a073-a027);
+  a073=(a073-a088);
+  a073=(a073-a089);
+  a073=(a073-a067);
+  a067=(a000<=a005);
+  a089=1.5707963267948966e+00;
+  a089=(a067?a089:0);
+  a067=(!a067);
+  a088=-1.5707963267948966e+00;
+  a067=(a067?a088:0);
+  a089=(a089+a067);
+  a089=(a005-a089);
+  a009=(a009*a089);
+  a009=(a009-a056);
+  a055=(a055*a009);
+  a041=(a041+a055);
+  a085=(a085*a041);
+  a085=(a073-a085);
+  a047=(a085+a047);
+  a045=(a045*a058);
+  a047=(a047-a045);
+  a047=(a026*a047);
+  a021=(a021+a047);
+  a021=(a021/a051);
+  a020=(a020?a021:0);
+  a103=(a103+a020);
+  a032=(a032?a103:0);
+  a023=(a023+a032);
+  if (res[0]!=0) res[0][0]=a023;
+  a019=(a019*a044);
+  a044=casadi_fabs(a044);
+  a022=(a022<a044);
+  a024=(a024+a049);
+  a024=sqrt(a024);
+  a030=(a030/a029);
+  a030=(a030/a011);
+  a030=(a030*a058);
+  a030=(a030/a008);
+  a030=(a030*a016);
+  a025=(a025*a052);
+  a040=(a040+a025);
+  a043=(a040+a043);
+  a030=(a030-a043);
+  a030=(a024*a030);
+  a022=(a022?a030:0);
+  a022=(a019+a022);
+  a022=(a022/a051);
+  a022=(a010?a022:0);
+  a030=(!a010);
+  a074=(a074+a073);
+  a074=(a074-a086);
+  a086=(a040+a074);
+  a073=(a024*a086);
+  a073=(a019-a073);
+  a073=(a073/a051);
+  a073=(a004?a073:0);
+  a043=(!a004);
+  a045=(a045+a085);
+  a045=(a045+a040);
+  a045=(a024*a045);
+  a019=(a019-a045);
+  a019=(a019/a051);
+  a043=(a043?a019:0);
+  a073=(a073+a043);
+  a030=(a030?a073:0);
+  a022=(a022+a030);
+  if (res[0]!=0) res[0][1]=a022;
+  a059=(a059||a050);
+  a059=(a059||a001);
+  a059=(a059||a014);
+  a014=1.;
+  a059=(a059?a014:0);
+  if (res[1]!=0) res[1][0]=a059;
+  a059=(a010?a014:0);
+  if (res[1]!=0) res[1][1]=a059;
+  a000=(a005==a000);
+  a059=(!a000);
+  a059=(a059?a054:0);
+  if (res[2]!=0) res[2][0]=a059;
+  a059=(!a000);
+  a059=(a059?a042:0);
+  if (res[2]!=0) res[2][1]=a059;
+  a059=(!a000);
+  a059=(a059?a005:0);
+  if (res[2]!=0) res[2][2]=a059;
+  a059=(!a000);
+  a059=(a059?a034:0);
+  if (res[2]!=0) res[2][3]=a059;
+  a059=(!a000);
+  a059=(a059?a038:0);
+  if (res[2]!=0) res[2][4]=a059;
+  a059=(!a000);
+  a059=(a059?a062:0);
+  if (res[2]!=0) res[2][5]=a059;
+  a059=(!a000);
+  a046=(-a046);
+  a059=(a059?a046:0);
+  if (res[2]!=0) res[2][6]=a059;
+  a059=(!a000);
+  a083=(-a083);
+  a059=(a059?a083:0);
+  if (res[2]!=0) res[2][7]=a059;
+  a059=(!a000);
+  a059=(a059?a036:0);
+  if (res[2]!=0) res[2][8]=a059;
+  a059=(!a000);
+  a059=(a059?a084:0);
+  if (res[2]!=0) res[2][9]=a059;
+  a059=(!a000);
+  a084=(a054/a029);
+  a084=(a084*a034);
+  a084=(a084*a018);
+  a084=(a084*a012);
+  a084=(a084*a011);
+  a070=(a070+a013);
+  a070=(a070+a072);
+  a070=(a070+a028);
+  a048=(a048*a011);
+  a077=(a077*a048);
+  a070=(a070+a077);
+  a063=(a063*a048);
+  a070=(a070+a063);
+  a078=(a078*a011);
+  a070=(a070+a078);
+  a080=(a080*a011);
+  a070=(a070+a080);
+  a081=(a081*a054);
+  a081=(a081*a011);
+  a070=(a070+a081);
+  a017=(a017*a061);
+  a017=(a017*a011);
+  a070=(a070+a017);
+  a084=(a084-a070);
+  a070=(a054/a029);
+  a070=(a070*a062);
+  a070=(a070*a018);
+  a070=(a070*a007);
+  a070=(a070*a011);
+  a084=(a084+a070);
+  a042=(a042/a029);
+  a042=(a042/a005);
+  a042=(a042*a038);
+  a042=(a042*a015);
+  a042=(a042*a007);
+  a042=(a042*a011);
+  a084=(a084+a042);
+  a042=(a054/a029);
+  a042=(a042/a079);
+  a042=(a042*a038);
+  a042=(a042*a015);
+  a042=(a042*a007);
+  a042=(a042*a011);
+  a084=(a084+a042);
+  a038=(a038/a029);
+  a038=(a038*a018);
+  a038=(a038*a005);
+  a038=(a038*a007);
+  a038=(a038*a012);
+  a038=(a038*a011);
+  a084=(a084+a038);
+  a059=(a059?a084:0);
+  if (res[2]!=0) res[2][10]=a059;
+  a059=(!a000);
+  a066=(a066+a090);
+  a066=(a066+a002);
+  a066=(a066+a064);
+  a066=(a066+a096);
+  a066=(a066+a095);
+  a066=(a066+a031);
+  a066=(a066+a092);
+  a066=(a066+a100);
+  a066=(a066+a057);
+  a066=(a066+a035);
+  a066=(a066-a087);
+  a066=(a066-a071);
+  a066=(a066-a068);
+  a066=(a066-a075);
+  a059=(a059?a066:0);
+  if (res[2]!=0) res[2][11]=a059;
+  a059=(!a000);
+  a082=(-a082);
+  a059=(a059?a082:0);
+  if (res[2]!=0) res[2][12]=a059;
+  a059=(!a000);
+  a074=(-a074);
+  a059=(a059?a074:0);
+  if (res[2]!=0) res[2][13]=a059;
+  a059=(!a000);
+  a053=(-a053);
+  a059=(a059?a053:0);
+  if (res[2]!=0) res[2][14]=a059;
+  a059=(!a000);
+  a086=(-a086);
+  a059=(a059?a086:0);
+  if (res[2]!=0) res[2][15]=a059;
+  a059=(!a000);
+  a024=(1./a024);
+  a026=(1./a026);
+  a024=(a024+a026);
+  a059=(a059?a024:0);
+  if (res[2]!=0) res[2][16]=a059;
+  a059=(!a000);
+  a054=(a054/a005);
+  a059=(a059?a054:0);
+  if (res[2]!=0) res[2][17]=a059;
+  a059=(!a000);
+  a059=(a059?a076:0);
+  if (res[2]!=0) res[2][18]=a059;
+  a000=(!a000);
+  a036=(a036*a005);
+  a000=(a000?a036:0);
+  if (res[2]!=0) res[2][19]=a000;
+  a006=(-a006);
+  if (res[2]!=0) res[2][20]=a006;
+  if (res[2]!=0) res[2][21]=a060;
+  a003=(-a003);
+  if (res[2]!=0) res[2][22]=a003;
+  a039=(a010?a039:0);
+  a010=(!a010);
+  a004=(a004?a014:0);
+  a010=(a010?a004:0);
+  a039=(a039+a010);
+  if (res[2]!=0) res[2][23]=a039;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int regulation_control_phased(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f11(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int regulation_control_phased_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void regulation_control_phased_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void regulation_control_phased_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void regulation_control_phased_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int regulation_control_phased_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int regulation_control_phased_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real regulation_control_phased_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* regulation_control_phased_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "xc";
+    case 2: return "p";
+    case 3: return "gains";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* regulation_control_phased_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "th_dot";
+    case 1: return "xc_dot";
+    case 2: return "diag";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* regulation_control_phased_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* regulation_control_phased_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    case 2: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int regulation_control_phased_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int regulation_control_phased_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* regulation_phase_criteria:(x[6],p[9],gains[5])->(criteria[5]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25;
+  a00=arg[2]? arg[2][2] : 0;
+  a01=arg[0]? arg[0][2] : 0;
+  a02=arg[1]? arg[1][4] : 0;
+  a03=(a01*a02);
+  a04=cos(a01);
+  a05=arg[0]? arg[0][1] : 0;
+  a06=(a04*a05);
+  a06=(a03+a06);
+  a07=sin(a01);
+  a08=arg[0]? arg[0][0] : 0;
+  a09=(a07*a08);
+  a06=(a06-a09);
+  a06=(a00*a06);
+  a03=(a03*a00);
+  a06=(a06-a03);
+  a03=arg[2]? arg[2][1] : 0;
+  a09=(a03*a01);
+  a04=(a04*a08);
+  a07=(a07*a05);
+  a04=(a04+a07);
+  a09=(a09*a04);
+  a06=(a06+a09);
+  a06=casadi_fabs(a06);
+  a01=casadi_fabs(a01);
+  a09=arg[1]? arg[1][7] : 0;
+  a09=(2.*a09);
+  a04=arg[2]? arg[2][0] : 0;
+  a07=arg[1]? arg[1][0] : 0;
+  a10=(a04*a07);
+  a10=(a09/a10);
+  a11=(a01*a10);
+  a06=(a06+a11);
+  a06=(-a06);
+  if (res[0]!=0) res[0][0]=a06;
+  a06=(a01*a04);
+  a11=arg[1]? arg[1][3] : 0;
+  a12=arg[1]? arg[1][1] : 0;
+  a13=(a11/a12);
+  a14=casadi_sq(a11);
+  a15=(a12/a14);
+  a16=4.;
+  a15=(a15/a16);
+  a17=arg[0]? arg[0][4] : 0;
+  a18=(a15*a17);
+  a19=arg[0]? arg[0][3] : 0;
+  a19=(a19*a07);
+  a20=(2.*a11);
+  a20=(a02/a20);
+  a21=(a19*a20);
+  a22=(a18+a21);
+  a16=(a07/a16);
+  a23=(a16*a17);
+  a24=casadi_sq(a02);
+  a24=(a24/a14);
+  a14=(a23*a24);
+  a22=(a22+a14);
+  a25=arg[0]? arg[0][5] : 0;
+  a16=(a16*a25);
+  a23=(a23+a16);
+  a22=(a22+a23);
+  a15=(a15*a25);
+  a22=(a22-a15);
+  a24=(a24*a16);
+  a22=(a22-a24);
+  a22=(a13*a22);
+  a18=(a18+a21);
+  a18=(a18+a14);
+  a18=(a18-a15);
+  a18=(a18-a24);
+  a18=(a18-a23);
+  a13=(a13*a18);
+  a22=(a22+a13);
+  a12=(a02/a12);
+  a20=(a20*a07);
+  a17=(a20*a17);
+  a19=(a19+a17);
+  a20=(a20*a25);
+  a19=(a19-a20);
+  a12=(a12*a19);
+  a22=(a22-a12);
+  a22=casadi_fabs(a22);
+  a06=(a06-a22);
+  if (res[0]!=0) res[0][1]=a06;
+  a06=arg[1]? arg[1][8] : 0;
+  a22=(a06*a04);
+  a22=(a22*a07);
+  a09=(a09+a22);
+  a03=(a03-a00);
+  a09=(a09*a03);
+  a00=(a00/a09);
+  a00=casadi_fabs(a00);
+  a09=(2.*a00);
+  a09=(a09*a02);
+  a09=(a09*a06);
+  a09=(a09*a04);
+  a09=(a09*a07);
+  a08=casadi_sq(a08);
+  a05=casadi_sq(a05);
+  a08=(a08+a05);
+  a08=sqrt(a08);
+  a01=(a01*a11);
+  a08=(a08+a01);
+  a09=(a09-a08);
+  if (res[0]!=0) res[0][2]=a09;
+  a10=(-a10);
+  if (res[0]!=0) res[0][3]=a10;
+  a22=(a22*a00);
+  a22=(a22*a02);
+  if (res[0]!=0) res[0][4]=a22;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int regulation_phase_criteria(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f12(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int regulation_phase_criteria_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void regulation_phase_criteria_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void regulation_phase_criteria_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void regulation_phase_criteria_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int regulation_phase_criteria_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int regulation_phase_criteria_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real regulation_phase_criteria_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* regulation_phase_criteria_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    case 2: return "gains";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* regulation_phase_criteria_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "criteria";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* regulation_phase_criteria_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    case 2: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* regulation_phase_criteria_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int regulation_phase_criteria_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int regulation_phase_criteria_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* regulation_sigma:(x[6],p[9])->(sigma[4]) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[0]? arg[0][2] : 0;
@@ -2691,7 +3611,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_sigma(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_sigma_checkout(void) {
@@ -2765,7 +3685,7 @@ CASADI_SYMBOL_EXPORT int regulation_sigma_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* regulation_state:(z[6],p[9])->(x[6]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
   a0=arg[0]? arg[0][2] : 0;
@@ -2823,7 +3743,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_state(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_state_checkout(void) {
@@ -2897,7 +3817,7 @@ CASADI_SYMBOL_EXPORT int regulation_state_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* regulation_w:(x[6],p[9],gains[5])->(w[2]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -2968,7 +3888,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_w(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_w_checkout(void) {
@@ -3044,7 +3964,7 @@ CASADI_SYMBOL_EXPORT int regulation_w_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* regulation_z:(x[6],p[9])->(z[6]) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   a00=arg[0]? arg[0][2] : 0;
@@ -3110,7 +4030,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_z_checkout(void) {
@@ -3184,7 +4104,7 @@ CASADI_SYMBOL_EXPORT int regulation_z_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* regulation_zdot:(x[6],u[2],p[9])->(zdot[6]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
@@ -3289,7 +4209,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int regulation_zdot(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regulation_zdot_checkout(void) {
@@ -3365,7 +4285,7 @@ CASADI_SYMBOL_EXPORT int regulation_zdot_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* robot_encoder:(th[2],q_prev[2],p[2])->(q[2],w_hat[2]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=1.5915494309189535e-01;
@@ -3417,7 +4337,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_encoder(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_encoder_checkout(void) {
@@ -3495,7 +4415,7 @@ CASADI_SYMBOL_EXPORT int robot_encoder_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* robot_force_torque:(x[6],F_cmd[2],p[9])->(tau[2]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
@@ -3572,7 +4492,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_force_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_force_torque_checkout(void) {
@@ -3648,7 +4568,7 @@ CASADI_SYMBOL_EXPORT int robot_force_torque_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* robot_imu:(x[8],u[2],p[15],p_imu[7],n[3])->(imu[3]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3832,7 +4752,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_imu_checkout(void) {
@@ -3882,15 +4802,15 @@ CASADI_SYMBOL_EXPORT const casadi_int* robot_imu_sparsity_in(casadi_int i) {
     case 0: return casadi_s3;
     case 1: return casadi_s1;
     case 2: return casadi_s4;
-    case 3: return casadi_s9;
-    case 4: return casadi_s10;
+    case 3: return casadi_s10;
+    case 4: return casadi_s11;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* robot_imu_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -3912,7 +4832,7 @@ CASADI_SYMBOL_EXPORT int robot_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz
 }
 
 /* robot_lateral_qs:(x[6],F_cmd[2],p[9])->(eta_dot) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
@@ -4011,7 +4931,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_lateral_qs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_lateral_qs_checkout(void) {
@@ -4087,7 +5007,7 @@ CASADI_SYMBOL_EXPORT int robot_lateral_qs_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* robot_mocap:(x[3],p[2],n[3])->(pose[3]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2;
   a0=arg[0]? arg[0][0] : 0;
@@ -4111,7 +5031,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_mocap(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_mocap_checkout(void) {
@@ -4156,16 +5076,16 @@ CASADI_SYMBOL_EXPORT const char* robot_mocap_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* robot_mocap_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     case 1: return casadi_s1;
-    case 2: return casadi_s10;
+    case 2: return casadi_s11;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* robot_mocap_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -4187,7 +5107,7 @@ CASADI_SYMBOL_EXPORT int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* robot_observer:(zeta_m,xo[2],u[2],p[15],p_obs[3])->(xo_next[3]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12;
@@ -4238,7 +5158,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_observer(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_observer_checkout(void) {
@@ -4289,14 +5209,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* robot_observer_sparsity_in(casadi_int i) 
     case 1: return casadi_s1;
     case 2: return casadi_s1;
     case 3: return casadi_s4;
-    case 4: return casadi_s10;
+    case 4: return casadi_s11;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* robot_observer_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -4318,7 +5238,7 @@ CASADI_SYMBOL_EXPORT int robot_observer_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* robot_servo:(w_cmd[2],w_meas[2],xs[4],p_servo[6])->(tau[2],xs_next[4]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
@@ -4395,7 +5315,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_checkout(void) {
@@ -4475,7 +5395,7 @@ CASADI_SYMBOL_EXPORT int robot_servo_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* robot_servo_margins:(p[4])->(margins[4]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
   a00=arg[0]? arg[0][2] : 0;
@@ -4536,7 +5456,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins_checkout(void) {
@@ -4608,7 +5528,7 @@ CASADI_SYMBOL_EXPORT int robot_servo_margins_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* robot_terminal:(x[6],p[4])->(terminal[3]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[0]? arg[0][2] : 0;
@@ -4655,7 +5575,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_terminal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_terminal_checkout(void) {
@@ -4707,7 +5627,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* robot_terminal_sparsity_in(casadi_int i) 
 
 CASADI_SYMBOL_EXPORT const casadi_int* robot_terminal_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -4729,7 +5649,7 @@ CASADI_SYMBOL_EXPORT int robot_terminal_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* robot_torque:(tau_cmd[2],tau_prev[2],p[3])->(tau[2]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[1]? arg[1][0] : 0;
@@ -4758,7 +5678,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_torque_checkout(void) {
@@ -4805,7 +5725,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* robot_torque_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
-    case 2: return casadi_s10;
+    case 2: return casadi_s11;
     default: return 0;
   }
 }
@@ -4834,7 +5754,7 @@ CASADI_SYMBOL_EXPORT int robot_torque_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* robot_traction:(p[8])->(slopes[2]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1;
   a0=arg[0]? arg[0][0] : 0;
@@ -4855,7 +5775,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction_checkout(void) {
@@ -4927,7 +5847,7 @@ CASADI_SYMBOL_EXPORT int robot_traction_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* turning_controller:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5130,7 +6050,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_checkout(void) {
@@ -5177,7 +6097,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s10;
+    case 1: return casadi_s11;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -5208,7 +6128,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* turning_controller_dynamics:(x[8],xc[3],u[2],p[15],gains[9])->(xc_dot[3]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[4]? arg[4][0] : 0;
@@ -5260,7 +6180,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics_checkout(void) {
@@ -5308,7 +6228,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_dynamics_name_out(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s10;
+    case 1: return casadi_s11;
     case 2: return casadi_s1;
     case 3: return casadi_s4;
     case 4: return casadi_s2;
@@ -5318,7 +6238,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_in(c
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_dynamics_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -5340,7 +6260,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_dynamics_work_bytes(casadi_int *sz_a
 }
 
 /* turning_controller_eq66_printed:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5540,7 +6460,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_checkout(void) {
@@ -5587,7 +6507,7 @@ CASADI_SYMBOL_EXPORT const char* turning_controller_eq66_printed_name_out(casadi
 CASADI_SYMBOL_EXPORT const casadi_int* turning_controller_eq66_printed_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s10;
+    case 1: return casadi_s11;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -5618,7 +6538,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_work_bytes(casadi_int *
 }
 
 /* turning_laws:(x[8],xc[3],p[15],gains[9])->(laws[10]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5785,7 +6705,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws_checkout(void) {
@@ -5832,7 +6752,7 @@ CASADI_SYMBOL_EXPORT const char* turning_laws_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s10;
+    case 1: return casadi_s11;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     default: return 0;
@@ -5841,7 +6761,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_laws_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
+    case 0: return casadi_s12;
     default: return 0;
   }
 }
@@ -5863,7 +6783,7 @@ CASADI_SYMBOL_EXPORT int turning_laws_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* turning_pure_rolling:(x[8],p[15],gains_pr[3])->(u[2]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[2]? arg[2][2] : 0;
@@ -5888,7 +6808,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling_checkout(void) {
@@ -5935,7 +6855,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_pure_rolling_sparsity_in(casadi_i
   switch (i) {
     case 0: return casadi_s3;
     case 1: return casadi_s4;
-    case 2: return casadi_s10;
+    case 2: return casadi_s11;
     default: return 0;
   }
 }
@@ -5964,7 +6884,7 @@ CASADI_SYMBOL_EXPORT int turning_pure_rolling_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_sa_regulator:(x[8],xc[3],p[15],gains[9],gains_ref[2])->(u[2]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6161,7 +7081,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator_checkout(void) {
@@ -6209,7 +7129,7 @@ CASADI_SYMBOL_EXPORT const char* turning_sa_regulator_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_sa_regulator_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s10;
+    case 1: return casadi_s11;
     case 2: return casadi_s4;
     case 3: return casadi_s2;
     case 4: return casadi_s1;
@@ -6241,7 +7161,7 @@ CASADI_SYMBOL_EXPORT int turning_sa_regulator_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_signals:(x[8],xc[3],u[2],p[15],gains[9])->(sig[19]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6487,7 +7407,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals_checkout(void) {
@@ -6535,7 +7455,7 @@ CASADI_SYMBOL_EXPORT const char* turning_signals_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
-    case 1: return casadi_s10;
+    case 1: return casadi_s11;
     case 2: return casadi_s1;
     case 3: return casadi_s4;
     case 4: return casadi_s2;
@@ -6545,7 +7465,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* turning_signals_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
+    case 0: return casadi_s13;
     default: return 0;
   }
 }
@@ -6567,7 +7487,7 @@ CASADI_SYMBOL_EXPORT int turning_signals_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* turning_tyre:(slip[2],p[15])->(tyre[4]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -6640,7 +7560,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre_checkout(void) {
