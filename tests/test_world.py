@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,11 +178,11 @@ def test_swapping_a_block_changes_only_that_block() -> None:
 
 
 def test_servo_drive_saturates_the_torque() -> None:
-    w = World(actuators=Actuators(drive="servo", tau_max=0.05))
+    w = World(actuators=Actuators(drive="servo", tau_max=1e-3, motor_lag_s=0.0))
     run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, world=w))
     tau = run_.result.u
-    assert np.max(np.abs(tau)) <= 0.05 + 1e-12
-    assert np.max(np.abs(tau)) == pytest.approx(0.05)
+    assert np.max(np.abs(tau)) <= 1e-3 + 1e-15
+    assert np.max(np.abs(tau)) == pytest.approx(1e-3)
 
 
 def test_step_halving_estimate_is_reported_and_small() -> None:
@@ -217,7 +218,7 @@ def test_sec41_start_with_the_plant_20_percent_heavier() -> None:
 # --- CLI ------------------------------------------------------------------------------------------
 
 
-def test_cli_robot_regulate_writes_the_world_fields(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_cli_robot_regulate_writes_the_world_fields(tmp_path: Path) -> None:
     import argparse
     import json
 
@@ -235,7 +236,7 @@ def test_cli_robot_regulate_writes_the_world_fields(tmp_path) -> None:  # type: 
     assert (tmp_path / "out" / "trajectory.csv").exists()
 
 
-def test_cli_bad_toml_writes_nothing(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_cli_bad_toml_writes_nothing(tmp_path: Path) -> None:
     import argparse
 
     from slipwmr.world import cli

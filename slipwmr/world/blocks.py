@@ -110,9 +110,6 @@ class WorldLoop:
         return out
 
 
-_ROLES: tuple[str, ...] = ("plant", "actuators", "controller", "estimator", "sensors")
-
-
 def _rk4(f: Any, x: Any, h: float, n: int) -> Any:
     for _ in range(n):
         k1 = f(x)

@@ -81,8 +81,11 @@ def regulation_loop(law: str, cfg: RobotRegulation, x_start: np.ndarray,
     """
     from slipwmr.regulation import LAWS
 
-    if law not in LAWS:
-        raise InvalidParameterError(f"law = {law!r}: the robot world runs {list(LAWS)}")
+    if law not in (*LAWS, "phased"):
+        raise InvalidParameterError(f"law = {law!r}: the robot world runs "
+                                    f"{[*LAWS, 'phased']}")
+    if law == "phased" and cfg.world.actuators.drive == "servo":
+        raise InvalidParameterError("law 'phased' runs with actuators.drive = 'torque' only")
     cfg = cfg.resolved()
     w = cfg.world
     n_c, n_m = w.check(cfg.robot, REGULATION_RATE_HZ)
@@ -105,7 +108,7 @@ def regulation_loop(law: str, cfg: RobotRegulation, x_start: np.ndarray,
         blocks["controller"] = sc.regulation_force_controller(
             law, model, asdict(cfg.gains), n_c, c.delay_samples,
             (c.terminal, c.terminal_heading, c.terminal_distance, c.terminal_rate),
-            lateral_model=w.sensors.lateral_source == "model")
+            lateral_model=w.sensors.lateral_source == "model", t_control=n_c * w.actuators.ts)
         blocks["actuators"] = sc.force_drive(w, model)
     blocks.update(swap or {})
     if w.control.mode == "continuous":

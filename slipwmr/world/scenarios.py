@@ -43,11 +43,6 @@ def _vec(name: str, port: str, values: Mapping[str, float]) -> NDArray[np.float6
     return np.array([float(values[k]) for k in labels])
 
 
-def _call(fn: ca.Function, avail: Mapping[str, Any]) -> list[Any]:
-    """Call ``fn`` with the entries of ``avail`` its inputs name; outputs in order."""
-    res = fn.call({k: v for k, v in avail.items() if k in fn.name_in()})
-    return [res[n] for n in fn.name_out()]
-
 
 # --- plant -------------------------------------------------------------------------------
 
@@ -183,7 +178,7 @@ def regulation_controller(law: str, p_design: Mapping[str, float], gains: Mappin
 def regulation_force_controller(law: str, p_design: Mapping[str, float],
                                 gains: Mapping[str, float], n_control: int, delay: int,
                                 terminal: tuple[int, float, float, float],
-                                lateral_model: bool = True) -> Block:
+                                lateral_model: bool = True, t_control: float = 0.01) -> Block:
     """The law's FORCE commands (``F1_cmd, F2_cmd`` of ``regulation_control_<law>``), sampled.
 
     With ``terminal = (on, heading, distance, rate)`` the block latches into the terminal
@@ -193,20 +188,29 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
     and the last force command) instead of the sensors' ``eta_dot``.
     State ``[count, F1, F2, buf1, buf2, latched]``.
     """
-    name = f"regulation_control_{law}"
+    name = f"regulation_control_{law}"  # "phased": helper B's phased corrected law
     ctl, term = gen.load(name), gen.load("robot_terminal")
-    npd, ng = ctl.numel_in(1), ctl.numel_in(2)
+    phased = "xc" in ctl.name_in()  # the phased corrected law: its clocks join xk
+    nxc = ctl.numel_in("xc") if phased else 0
+    npd, ng = ctl.numel_in("p"), ctl.numel_in("gains")
     labels = list(gen.describe(name).output("diag").labels)
     i1, i2 = labels.index("F1_cmd"), labels.index("F2_cmd")
-    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 6)
-    p = ca.SX.sym("p_ctl", npd + ng + 5)
+    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 6 + nxc)
+    p = ca.SX.sym("p_ctl", npd + ng + 6)
     pd, g = p[:npd], p[npd:npd + ng]
-    n_c, on, ph_t, p_t, k_t = (p[npd + ng + i] for i in range(5))
+    n_c, on, ph_t, p_t, k_t, t_c = (p[npd + ng + i] for i in range(6))
     x6 = xhat[:6]
     if lateral_model:
         eta = gen.load("robot_lateral_qs")(x6, xk[1:3], pd)
         x6 = ca.vertcat(xhat[0:3], eta, xhat[4:6])
-    _, diag = ctl(x6, pd, g)
+    clocks = xk[6:6 + nxc]
+    if phased:
+        res = ctl(x=x6, xc=clocks, p=pd, gains=g)
+        diag = res["diag"]
+        clocks_next = ca.if_else(xk[0] < 0.5, clocks + t_c * res["xc_dot"], clocks)
+    else:
+        _, diag = ctl(x6, pd, g)
+        clocks_next = clocks
     m = pd[0]
     tout = term(x6, ca.vertcat(ph_t, p_t, k_t, m))
     run = xk[0] < 0.5
@@ -215,16 +219,18 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
     out, buf = _hold(run, force, xk[1:3], xk[3:5], delay)
     count = ca.if_else(xk[0] + 1 >= n_c - 0.5, 0, xk[0] + 1)
     fn = ca.Function("controller", [xhat, xk, p],
-                     [out, ca.vertcat(count, out, buf, ca.if_else(latched, 1, 0))],
+                     [out, ca.vertcat(count, out, buf, ca.if_else(latched, 1, 0), clocks_next)],
                      ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
     sig = ca.Function("controller_sig", [xhat, xk, p], [diag], ["xhat", "xk", "p_ctl"],
                       ["diag"])
     dport = gen.describe(name).output("diag")
     pv = np.array([*_vec(name, "p", p_design), *_vec(name, "gains", gains), n_control,
-                   *terminal])
-    return Block("controller", fn, pv, np.zeros(6),
-                 ("ctl_count", "F_cmd1", "F_cmd2", "F_buf1", "F_buf2", "terminal"),
-                 ("1", "N", "N", "N", "N", "1"), ("F_ref1", "F_ref2"), ("N", "N"),
+                   *terminal, t_control])
+    clock_lab = tuple(gen.describe(name).input("xc").labels) if phased else ()
+    clock_units = tuple(gen.describe(name).input("xc").units) if phased else ()
+    return Block("controller", fn, pv, np.zeros(6 + nxc),
+                 ("ctl_count", "F_cmd1", "F_cmd2", "F_buf1", "F_buf2", "terminal", *clock_lab),
+                 ("1", "N", "N", "N", "N", "1", *clock_units), ("F_ref1", "F_ref2"), ("N", "N"),
                  signals=sig, signal_labels=tuple(dport.labels),
                  signal_units=tuple(dport.units),
                  doc=f"{law} law's force commands, sampled, terminal phase")
