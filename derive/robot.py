@@ -210,6 +210,31 @@ def lateral_quasi_steady() -> sp.Expr:
     return sol[0]
 
 
+phi_P = _sym("phi_P", "1", r"\varphi_P", "pre-manoeuvre: target heading")
+k_P = _sym("k_P", "1/s", "k_P", "pre-manoeuvre: turning rate (double pole)", positive=True)
+
+
+def premanoeuvre() -> sp.Matrix:
+    """The pre-manoeuvre: ``[done, F1, F2]``: turn in place to the heading ``phi_P``.
+
+    Yaw row of Eq. 1a with the lateral force neglected (the robot turns in place):
+    ``I phi'' = (F1 - F2) b`` with ``phi'' = k_P^2 (phi_P - phi) - 2 k_P phi'`` (critically
+    damped), and ``F1 + F2 = -2 m k_P v`` holding the forward speed at 0; ``phi'`` and ``v``
+    from Eqs. 3-4. ``done = 1`` once ``|phi_P - phi| < 0.02`` and ``|phi'| < 0.02 k_P``.
+    The sigma-process divides by ``z3 = phi``: from a small heading its first commands are
+    huge (measured in the robot world: 4 of 100 starts with ``|phi0| < 0.25`` diverge or
+    stall); it starts well from ``|phi| = pi/2``, the paper's Sec. 4.1 heading.
+    """
+    yaw = (S.v1 - S.v2) / (2 * S.b)
+    v = (S.v1 + S.v2) / 2
+    acc = k_P**2 * (phi_P - S.phi) - 2 * k_P * yaw
+    diff = S.I * acc / S.b
+    total = -2 * S.m * k_P * v
+    done = sp.Piecewise((1, sp.And(sp.Abs(phi_P - S.phi) < sp.Rational(1, 50),
+                                   sp.Abs(yaw) < k_P / 50)), (0, True))
+    return sp.Matrix([done, (total + diff) / 2, (total - diff) / 2])
+
+
 def terminal_phase() -> sp.Matrix:
     """The terminal phase: ``[enter, F1, F2]``.
 
@@ -374,6 +399,11 @@ def emit_specs() -> list[FunctionSpec]:
                      (port("eta_dot", [lateral_quasi_steady()], ["eta_dot_qs"], ["m/s"]),),
                      ("8", "11"), lateral_quasi_steady,
                      notes="ours: the slow manifold of the lateral mode, fed to the law"),
+        FunctionSpec("robot_premanoeuvre",
+                     (port("x", list(S.X_DESIGN)), port("p", [phi_P, k_P, S.m, S.I, S.b])),
+                     (port("pre", premanoeuvre(), ["done", "F1", "F2"], ["1", "N", "N"]),),
+                     ("1a", "3", "4"), premanoeuvre,
+                     notes="ours: turn in place before the sigma-process from small headings"),
         FunctionSpec("robot_terminal",
                      (port("x", list(S.X_DESIGN)), port("p", [phi_T, p_T, k_T, S.m])),
                      (port("terminal", terminal_phase(), ["enter", "F1", "F2"],

@@ -62,6 +62,7 @@ extern "C" {
 #define casadi_f34 CASADI_PREFIX(f34)
 #define casadi_f35 CASADI_PREFIX(f35)
 #define casadi_f36 CASADI_PREFIX(f36)
+#define casadi_f37 CASADI_PREFIX(f37)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -5237,8 +5238,130 @@ CASADI_SYMBOL_EXPORT int robot_observer_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-/* robot_servo:(w_cmd[2],w_meas[2],xs[4],p_servo[6])->(tau[2],xs_next[4]) */
+/* robot_premanoeuvre:(x[6],p[5])->(pre[3]) */
 static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=arg[0]? arg[0][2] : 0;
+  a1=arg[1]? arg[1][0] : 0;
+  a0=(a0-a1);
+  a1=casadi_fabs(a0);
+  a2=2.0000000000000000e-02;
+  a1=(a1<a2);
+  a2=25.;
+  a3=arg[1]? arg[1][4] : 0;
+  a2=(a2/a3);
+  a4=arg[0]? arg[0][4] : 0;
+  a5=arg[0]? arg[0][5] : 0;
+  a6=(a4-a5);
+  a7=casadi_fabs(a6);
+  a2=(a2*a7);
+  a7=arg[1]? arg[1][1] : 0;
+  a2=(a2<a7);
+  a1=(a1&&a2);
+  a2=1.;
+  a1=(a1?a2:0);
+  if (res[0]!=0) res[0][0]=a1;
+  a1=arg[1]? arg[1][3] : 0;
+  a1=(a1/a3);
+  a2=casadi_sq(a7);
+  a0=(a0*a2);
+  a6=(a6/a3);
+  a6=(a6*a7);
+  a0=(a0+a6);
+  a1=(a1*a0);
+  a0=2.;
+  a1=(a1/a0);
+  a6=arg[1]? arg[1][2] : 0;
+  a7=(a7*a6);
+  a4=(a4/a0);
+  a5=(a5/a0);
+  a4=(a4+a5);
+  a7=(a7*a4);
+  a4=(a1+a7);
+  a4=(-a4);
+  if (res[0]!=0) res[0][1]=a4;
+  a1=(a1-a7);
+  if (res[0]!=0) res[0][2]=a1;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_premanoeuvre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f24(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int robot_premanoeuvre_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void robot_premanoeuvre_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void robot_premanoeuvre_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void robot_premanoeuvre_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_premanoeuvre_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int robot_premanoeuvre_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real robot_premanoeuvre_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_premanoeuvre_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* robot_premanoeuvre_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "pre";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_premanoeuvre_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* robot_premanoeuvre_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int robot_premanoeuvre_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int robot_premanoeuvre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* robot_servo:(w_cmd[2],w_meas[2],xs[4],p_servo[6])->(tau[2],xs_next[4]) */
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
@@ -5315,7 +5438,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_checkout(void) {
@@ -5395,7 +5518,7 @@ CASADI_SYMBOL_EXPORT int robot_servo_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* robot_servo_margins:(p[4])->(margins[4]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
   a00=arg[0]? arg[0][2] : 0;
@@ -5456,7 +5579,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_servo_margins_checkout(void) {
@@ -5528,7 +5651,7 @@ CASADI_SYMBOL_EXPORT int robot_servo_margins_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* robot_terminal:(x[6],p[4])->(terminal[3]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[0]? arg[0][2] : 0;
@@ -5575,7 +5698,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_terminal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_terminal_checkout(void) {
@@ -5649,7 +5772,7 @@ CASADI_SYMBOL_EXPORT int robot_terminal_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* robot_torque:(tau_cmd[2],tau_prev[2],p[3])->(tau[2]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[1]? arg[1][0] : 0;
@@ -5678,7 +5801,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_torque_checkout(void) {
@@ -5754,7 +5877,7 @@ CASADI_SYMBOL_EXPORT int robot_torque_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* robot_traction:(p[8])->(slopes[2]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1;
   a0=arg[0]? arg[0][0] : 0;
@@ -5775,7 +5898,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int robot_traction_checkout(void) {
@@ -5847,7 +5970,7 @@ CASADI_SYMBOL_EXPORT int robot_traction_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* turning_controller:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6050,7 +6173,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_checkout(void) {
@@ -6128,7 +6251,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* turning_controller_dynamics:(x[8],xc[3],u[2],p[15],gains[9])->(xc_dot[3]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[4]? arg[4][0] : 0;
@@ -6180,7 +6303,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_dynamics_checkout(void) {
@@ -6260,7 +6383,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_dynamics_work_bytes(casadi_int *sz_a
 }
 
 /* turning_controller_eq66_printed:(x[8],xc[3],p[15],gains[9])->(u[2]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6460,7 +6583,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_checkout(void) {
@@ -6538,7 +6661,7 @@ CASADI_SYMBOL_EXPORT int turning_controller_eq66_printed_work_bytes(casadi_int *
 }
 
 /* turning_laws:(x[8],xc[3],p[15],gains[9])->(laws[10]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6705,7 +6828,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_laws_checkout(void) {
@@ -6783,7 +6906,7 @@ CASADI_SYMBOL_EXPORT int turning_laws_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* turning_pure_rolling:(x[8],p[15],gains_pr[3])->(u[2]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[2]? arg[2][2] : 0;
@@ -6808,7 +6931,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_pure_rolling_checkout(void) {
@@ -6884,7 +7007,7 @@ CASADI_SYMBOL_EXPORT int turning_pure_rolling_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_sa_regulator:(x[8],xc[3],p[15],gains[9],gains_ref[2])->(u[2]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -7081,7 +7204,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_sa_regulator_checkout(void) {
@@ -7161,7 +7284,7 @@ CASADI_SYMBOL_EXPORT int turning_sa_regulator_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* turning_signals:(x[8],xc[3],u[2],p[15],gains[9])->(sig[19]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -7407,7 +7530,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f35(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_signals_checkout(void) {
@@ -7487,7 +7610,7 @@ CASADI_SYMBOL_EXPORT int turning_signals_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* turning_tyre:(slip[2],p[15])->(tyre[4]) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
@@ -7560,7 +7683,7 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f37(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int turning_tyre_checkout(void) {

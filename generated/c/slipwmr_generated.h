@@ -449,6 +449,24 @@ int robot_observer_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 #define robot_observer_SZ_RES 1
 #define robot_observer_SZ_IW 0
 #define robot_observer_SZ_W 0
+int robot_premanoeuvre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_premanoeuvre_checkout(void);
+void robot_premanoeuvre_release(int mem);
+void robot_premanoeuvre_incref(void);
+void robot_premanoeuvre_decref(void);
+casadi_int robot_premanoeuvre_n_in(void);
+casadi_int robot_premanoeuvre_n_out(void);
+casadi_real robot_premanoeuvre_default_in(casadi_int i);
+const char* robot_premanoeuvre_name_in(casadi_int i);
+const char* robot_premanoeuvre_name_out(casadi_int i);
+const casadi_int* robot_premanoeuvre_sparsity_in(casadi_int i);
+const casadi_int* robot_premanoeuvre_sparsity_out(casadi_int i);
+int robot_premanoeuvre_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_premanoeuvre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_premanoeuvre_SZ_ARG 2
+#define robot_premanoeuvre_SZ_RES 1
+#define robot_premanoeuvre_SZ_IW 0
+#define robot_premanoeuvre_SZ_W 0
 int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int robot_servo_checkout(void);
 void robot_servo_release(int mem);

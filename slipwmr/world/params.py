@@ -51,6 +51,9 @@ class Control:
             ``|phi| < terminal_heading`` and the distance is below ``terminal_distance``
             (both measured). ``0`` disables it.
         terminal_heading: [rad]; terminal_distance: [m]; terminal_rate: [1/s].
+        premanoeuvre_heading: regulation only: a start with ``|phi0|`` below it first turns
+            in place to ``+-pi/2`` (``robot_premanoeuvre``); 0 disables it [rad].
+        premanoeuvre_rate: its turning rate (double pole) [1/s].
     """
 
     rate_hz: float = 0.0
@@ -60,6 +63,8 @@ class Control:
     terminal_heading: float = 0.01
     terminal_distance: float = 0.05
     terminal_rate: float = 0.5
+    premanoeuvre_heading: float = 0.5
+    premanoeuvre_rate: float = 1.0
 
     def __post_init__(self) -> None:
         check_finite(self)
@@ -69,7 +74,9 @@ class Control:
                  "must be 0 or 1")
         require(self.mode in MODES, "control.mode", self.mode, f"must be one of {list(MODES)}")
         require(self.terminal in (0, 1), "control.terminal", self.terminal, "must be 0 or 1")
-        for k in ("terminal_heading", "terminal_distance", "terminal_rate"):
+        require(self.premanoeuvre_heading >= 0, "control.premanoeuvre_heading",
+                self.premanoeuvre_heading, "must be >= 0 (0: no pre-manoeuvre)")
+        for k in ("terminal_heading", "terminal_distance", "terminal_rate", "premanoeuvre_rate"):
             require(getattr(self, k) > 0, f"control.{k}", getattr(self, k), "must be > 0")
 
 

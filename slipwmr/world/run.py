@@ -108,7 +108,9 @@ def regulation_loop(law: str, cfg: RobotRegulation, x_start: np.ndarray,
         blocks["controller"] = sc.regulation_force_controller(
             law, model, asdict(cfg.gains), n_c, c.delay_samples,
             (c.terminal, c.terminal_heading, c.terminal_distance, c.terminal_rate),
-            lateral_model=w.sensors.lateral_source == "model", t_control=n_c * w.actuators.ts)
+            lateral_model=w.sensors.lateral_source == "model", t_control=n_c * w.actuators.ts,
+            pre=(float(abs(x_start[2]) < c.premanoeuvre_heading),
+                 math.copysign(math.pi / 2, x_start[2]), c.premanoeuvre_rate))
         blocks["actuators"] = sc.force_drive(w, model)
     blocks.update(swap or {})
     if w.control.mode == "continuous":

@@ -178,15 +178,18 @@ def regulation_controller(law: str, p_design: Mapping[str, float], gains: Mappin
 def regulation_force_controller(law: str, p_design: Mapping[str, float],
                                 gains: Mapping[str, float], n_control: int, delay: int,
                                 terminal: tuple[int, float, float, float],
-                                lateral_model: bool = True, t_control: float = 0.01) -> Block:
+                                lateral_model: bool = True, t_control: float = 0.01,
+                                pre: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> Block:
     """The law's FORCE commands (``F1_cmd, F2_cmd`` of ``regulation_control_<law>``), sampled.
 
     With ``terminal = (on, heading, distance, rate)`` the block latches into the terminal
     phase (``robot_terminal``) the first sample the measured pose is inside the box and
     from then on asks for the braking forces. With ``lateral_model`` the law is fed the
     lateral slip speed of the slow manifold (``robot_lateral_qs`` at the measured ``v1, v2``
-    and the last force command) instead of the sensors' ``eta_dot``.
-    State ``[count, F1, F2, buf1, buf2, latched]``.
+    and the last force command) instead of the sensors' ``eta_dot``. With
+    ``pre = (active, target, rate)``, ``active = 1`` starts with the pre-manoeuvre
+    (``robot_premanoeuvre``: turn in place to ``target``) until it reports done.
+    State ``[count, F1, F2, buf1, buf2, latched, pre_active, pre_target, clocks...]``.
     """
     name = f"regulation_control_{law}"  # "phased": helper B's phased corrected law
     ctl, term = gen.load(name), gen.load("robot_terminal")
@@ -195,15 +198,15 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
     npd, ng = ctl.numel_in("p"), ctl.numel_in("gains")
     labels = list(gen.describe(name).output("diag").labels)
     i1, i2 = labels.index("F1_cmd"), labels.index("F2_cmd")
-    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 6 + nxc)
-    p = ca.SX.sym("p_ctl", npd + ng + 6)
+    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 8 + nxc)
+    p = ca.SX.sym("p_ctl", npd + ng + 7)
     pd, g = p[:npd], p[npd:npd + ng]
-    n_c, on, ph_t, p_t, k_t, t_c = (p[npd + ng + i] for i in range(6))
+    n_c, on, ph_t, p_t, k_t, t_c, k_pre = (p[npd + ng + i] for i in range(7))
     x6 = xhat[:6]
     if lateral_model:
         eta = gen.load("robot_lateral_qs")(x6, xk[1:3], pd)
         x6 = ca.vertcat(xhat[0:3], eta, xhat[4:6])
-    clocks = xk[6:6 + nxc]
+    clocks = xk[8:8 + nxc]
     if phased:
         res = ctl(x=x6, xc=clocks, p=pd, gains=g)
         diag = res["diag"]
@@ -211,26 +214,37 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
     else:
         _, diag = ctl(x6, pd, g)
         clocks_next = clocks
-    m = pd[0]
+    pl = list(gen.describe(name).input("p").labels)
+    m, inertia, b = pd[pl.index("m")], pd[pl.index("I")], pd[pl.index("b")]
     tout = term(x6, ca.vertcat(ph_t, p_t, k_t, m))
+    pout = gen.load("robot_premanoeuvre")(x6, ca.vertcat(xk[7], k_pre, m, inertia, b))
     run = xk[0] < 0.5
-    latched = ca.logic_or(xk[5] > 0.5, ca.logic_and(run, ca.logic_and(on > 0.5, tout[0] > 0.5)))
-    force = ca.if_else(latched, tout[1:3], ca.vertcat(diag[i1], diag[i2]))
+    pre_on = xk[6] > 0.5
+    pre_next = ca.if_else(ca.logic_and(run, pout[0] > 0.5), 0, xk[6])
+    latched = ca.logic_or(xk[5] > 0.5, ca.logic_and(ca.logic_and(run, ca.logic_not(pre_on)),
+                                                    ca.logic_and(on > 0.5, tout[0] > 0.5)))
+    force = ca.if_else(latched, tout[1:3], ca.if_else(pre_on, pout[1:3],
+                                                      ca.vertcat(diag[i1], diag[i2])))
+    if phased:
+        clocks_next = ca.if_else(pre_on, clocks, clocks_next)
     out, buf = _hold(run, force, xk[1:3], xk[3:5], delay)
     count = ca.if_else(xk[0] + 1 >= n_c - 0.5, 0, xk[0] + 1)
     fn = ca.Function("controller", [xhat, xk, p],
-                     [out, ca.vertcat(count, out, buf, ca.if_else(latched, 1, 0), clocks_next)],
+                     [out, ca.vertcat(count, out, buf, ca.if_else(latched, 1, 0), pre_next,
+                                      xk[7], clocks_next)],
                      ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
     sig = ca.Function("controller_sig", [xhat, xk, p], [diag], ["xhat", "xk", "p_ctl"],
                       ["diag"])
     dport = gen.describe(name).output("diag")
     pv = np.array([*_vec(name, "p", p_design), *_vec(name, "gains", gains), n_control,
-                   *terminal, t_control])
+                   *terminal, t_control, pre[2]])
     clock_lab = tuple(gen.describe(name).input("xc").labels) if phased else ()
     clock_units = tuple(gen.describe(name).input("xc").units) if phased else ()
-    return Block("controller", fn, pv, np.zeros(6 + nxc),
-                 ("ctl_count", "F_cmd1", "F_cmd2", "F_buf1", "F_buf2", "terminal", *clock_lab),
-                 ("1", "N", "N", "N", "N", "1", *clock_units), ("F_ref1", "F_ref2"), ("N", "N"),
+    return Block("controller", fn, pv, np.array([0.0] * 6 + [pre[0], pre[1]] + [0.0] * nxc),
+                 ("ctl_count", "F_cmd1", "F_cmd2", "F_buf1", "F_buf2", "terminal",
+                  "premanoeuvre", "pre_target", *clock_lab),
+                 ("1", "N", "N", "N", "N", "1", "1", "1", *clock_units), ("F_ref1", "F_ref2"),
+                 ("N", "N"),
                  signals=sig, signal_labels=tuple(dport.labels),
                  signal_units=tuple(dport.units),
                  doc=f"{law} law's force commands, sampled, terminal phase")
