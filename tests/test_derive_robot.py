@@ -151,3 +151,85 @@ def test_mocap_and_imu_noise_enter_scaled() -> None:
     f = gen.load("robot_mocap")
     out = np.asarray(f([1.0, 2.0, 0.3], [0.01, 0.02], [1.0, -2.0, 0.5])).ravel()
     assert out == pytest.approx([1.01, 1.98, 0.31])
+
+
+P_DES = {"m": 17.0, "I": 0.537, "I_w": 0.0023, "b": 0.24, "d": 0.05, "r": 0.095,
+         "alpha": 412.0, "beta": -325.0, "eps_v": 0.05}
+
+
+def _design_acc(x: np.ndarray, forces: list[float]) -> np.ndarray:
+    """Eq. 11 solved numerically (independent of the emitted functions): [eta'', v1', v2']."""
+    vals = {getattr(S, k): v for k, v in P_DES.items()}
+    vals.update(dict(zip(S.X_DESIGN, x, strict=True)))
+    lm = model.local_model()
+    yaw = (x[4] - x[5]) / (2 * P_DES["b"])
+    M = np.array(lm.M.subs(vals), dtype=float)
+    C = np.array(lm.C.subs({**vals, S.phi_dot: yaw}), dtype=float)
+    return np.linalg.solve(M, np.array(forces) - C @ x[3:6])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_force_torque_is_eq1b_at_steady_slip(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = np.array([0.0, 0.0, 0.3, rng.uniform(-1e-3, 1e-3), *rng.uniform(0.1, 1.0, 2)])
+    F = rng.uniform(-5, 5, 2)
+    tau = np.asarray(gen.load("robot_force_torque")(x, F, list(P_DES.values()))).ravel()
+    g = 1 / math.hypot(x[4], P_DES["eps_v"]) + 1 / math.hypot(x[5], P_DES["eps_v"])
+    f3 = P_DES["beta"] * x[3] * g
+    acc = _design_acc(x, [f3, *F])
+    r, iw = P_DES["r"], P_DES["I_w"]
+    assert tau == pytest.approx(r * F + iw * acc[1:] / r, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_lateral_slow_manifold_has_no_lateral_acceleration(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = np.array([0.0, 0.0, 0.3, 0.0, *rng.uniform(-1.0, 1.0, 2)])
+    F = rng.uniform(-5, 5, 2)
+    eta = float(gen.load("robot_lateral_qs")(x, F, list(P_DES.values())))
+    x[3] = eta
+    g = 1 / math.hypot(x[4], P_DES["eps_v"]) + 1 / math.hypot(x[5], P_DES["eps_v"])
+    acc = _design_acc(x, [P_DES["beta"] * eta * g, *F])
+    assert abs(acc[0]) < 1e-9 * max(1.0, float(np.max(np.abs(acc))))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_discrete_observer_recovers_the_force_of_one_step(seed: int) -> None:
+    """zeta stepped by Eq. 68's rate under a known F3: the observer lands on it, V = F3."""
+    from derive import observer
+
+    rng = np.random.default_rng(seed)
+    p = [17.0, 0.537, 0.0023, 0.24, 0.05, 0.095, *TYRE.values(), 1e-3]
+    tau = rng.uniform(-1, 1, 2)
+    f3, zh, tc = rng.uniform(-40, 40), rng.uniform(-0.1, 0.1), 1e-3
+    vals = {S.tau1: tau[0], S.tau2: tau[1], S.F3: f3, S.I: 0.537, S.r: 0.095, S.b: 0.24,
+            S.d: 0.05, S.I_w: 0.0023}
+    rate = float(observer.zeta_rate_eq68().subs(vals))
+    out = np.asarray(gen.load("robot_observer")(zh + tc * rate, [zh, 0.0], tau, p,
+                                                [75.0, 0.05, tc])).ravel()
+    assert out[2] == pytest.approx(f3, rel=1e-6)
+    assert out[0] == pytest.approx(zh + tc * rate, abs=1e-12)
+    assert out[1] == pytest.approx(tc / (0.05 + tc) * f3, rel=1e-6)
+    sat = np.asarray(gen.load("robot_observer")(zh + tc * rate, [zh, 0.0], tau, p,
+                                                [abs(f3) / 2, 0.05, tc])).ravel()
+    assert sat[2] == pytest.approx(math.copysign(abs(f3) / 2, f3))
+
+
+def test_premanoeuvre_and_terminal_laws() -> None:
+    """Turn-in-place yaw acceleration is the critically damped one; terminal brakes z2."""
+    x = np.array([0.5, -0.2, 0.1, 0.0, 0.02, -0.01])
+    pm = [math.pi / 2, 1.0, 17.0, 0.537, 0.24]
+    done, f1, f2 = np.asarray(gen.load("robot_premanoeuvre")(x, pm)).ravel()
+    yaw, v = (x[4] - x[5]) / 0.48, (x[4] + x[5]) / 2
+    assert done == 0.0
+    assert (f1 - f2) * 0.24 / 0.537 == pytest.approx((math.pi / 2 - x[2]) - 2 * yaw)
+    assert f1 + f2 == pytest.approx(-2 * 17.0 * v)
+    at = np.array([0.5, -0.2, math.pi / 2 - 0.01, 0.0, 0.0, 0.0])
+    assert float(np.asarray(gen.load("robot_premanoeuvre")(at, pm)).ravel()[0]) == 1.0
+    term = gen.load("robot_terminal")
+    near = np.array([0.01, 0.0, 0.005, 0.0, 0.001, 0.001])
+    enter, g1, g2 = np.asarray(term(near, [0.01, 0.05, 0.5, 17.0])).ravel()
+    z2 = 0.01 * math.cos(0.005)
+    assert enter == 1.0 and g1 == pytest.approx(-8.5 * (0.25 * z2 + 1.0 * 0.001))
+    far = np.array([0.1, 0.0, 0.005, 0.0, 0.0, 0.0])
+    assert float(np.asarray(term(far, [0.01, 0.05, 0.5, 17.0])).ravel()[0]) == 0.0

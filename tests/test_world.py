@@ -261,3 +261,12 @@ def test_turning_in_the_robot_world_meets_its_bars() -> None:
     m = W.simulate_turn(0.5, 2.0, error_estimate=True).metrics
     assert all(m["bars_robot"].values()), m["bars_robot"]
     assert m["integration_error_estimate"]["radius_rel_diff"] < 5e-3
+
+
+def test_small_heading_starts_with_the_premanoeuvre() -> None:
+    cfg = W.RobotRegulation(t_final=3.0, record_every=10)
+    res = W.simulate_regulation("corrected", R.Start(1.0, 1.0, 0.1), robot_cfg=cfg).result
+    assert res["premanoeuvre"][0] == 1.0 and res["pre_target"][0] == pytest.approx(math.pi / 2)
+    assert res["phi"][-1] > 0.2  # turning towards +pi/2
+    big = W.simulate_regulation("corrected", robot_cfg=replace(cfg, t_final=0.5)).result
+    assert big["premanoeuvre"][0] == 0.0
