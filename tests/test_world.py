@@ -270,3 +270,15 @@ def test_small_heading_starts_with_the_premanoeuvre() -> None:
     assert res["phi"][-1] > 0.2  # turning towards +pi/2
     big = W.simulate_regulation("corrected", robot_cfg=replace(cfg, t_final=0.5)).result
     assert big["premanoeuvre"][0] == 0.0
+
+
+@pytest.mark.slow
+def test_small_heading_grid_starts_reach_the_goal() -> None:
+    """Four starts of the 100-start grid that failed before the pre-manoeuvre existed."""
+    starts = [R.Start(1.1067446240034737, 1.9169131567582505, 0.24091764497789336),
+              R.Start(-0.9370783882799438, 1.997931714346287, 0.01028842533874208),
+              R.Start(0.8291588715036351, -1.1886958641622436, 0.12697625437383708),
+              R.Start(-0.13463169097499206, -1.2943562344963837, 0.20822896221521692)]
+    for s_ in starts:
+        m = W.simulate_regulation("corrected", s_).metrics
+        assert m["final_position_error_m"] <= 0.02 and m["final_heading_error_rad"] <= 0.02, s_
