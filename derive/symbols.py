@@ -295,4 +295,30 @@ LABELS: dict[str, tuple[str, str]] = {
                         "(Eqs. 33-35; ours)"),
     "t_sigma_dot": ("1", "rate of the sigma-process phase clock (1 once entered, latched)"),
     "t_park_dot": ("1", "rate of the park phase clock (1 once entered, latched)"),
+    # the robot world (derive/robot.py, issue 13)
+    "eta_dot.eta_dot_qs": ("m/s", "lateral slip speed on the slow manifold of the lateral "
+                                  "mode (eta'' = 0 with Eq. 8), fed to the law (ours)"),
+    "pre.done": ("1", "pre-manoeuvre finished: 1 once at the target heading and at rest"),
+    "terminal.enter": ("1", "terminal phase condition: 1 once |phi| < phi_T and |P_o| < p_T"),
+    "xo_next.V": ("N", "discrete observer injection (Eq. 70, one-step equivalent, "
+                       "saturated at N_obs)"),
+    "margins.jury_1": ("1", "Jury margin 1 of the sampled wheel-speed PI loop (> 0: stable)"),
+    "margins.jury_2": ("1", "Jury margin 2 of the sampled wheel-speed PI loop (> 0: stable)"),
+    "margins.jury_3": ("1", "Jury margin 3 of the sampled wheel-speed PI loop (> 0: stable)"),
+    "margins.jury_4": ("1", "Jury margin 4 of the sampled wheel-speed PI loop (> 0: stable)"),
+    "q.q1": ("rad", "quantised encoder angle of wheel 1 (Wheel 1 is the right wheel)"),
+    "q.q2": ("rad", "quantised encoder angle of wheel 2 (wheel 2 is the left wheel; Wheel 1 "
+                    "is the right wheel)"),
+    "w_hat.w_hat1": ("rad/s", "encoder speed of wheel 1 by differencing (Wheel 1 is the "
+                              "right wheel)"),
+    "w_hat.w_hat2": ("rad/s", "encoder speed of wheel 2 by differencing (wheel 2 is the left "
+                              "wheel; Wheel 1 is the right wheel)"),
+    "imu.gyro": ("rad/s", "gyro reading: yaw rate + bias + white noise"),
+    "imu.acc_x": ("m/s^2", "accelerometer reading, body x: specific force at its mounting "
+                           "point + bias + noise"),
+    "imu.acc_y": ("m/s^2", "accelerometer reading, body y: specific force at its mounting "
+                           "point + bias + noise"),
+    "pose.x0_m": ("m", "motion-capture reading of x0 (P_o) with white noise"),
+    "pose.y0_m": ("m", "motion-capture reading of y0 (P_o) with white noise"),
+    "pose.phi_m": ("rad", "motion-capture reading of the heading phi with white noise"),
 }

@@ -565,7 +565,11 @@ def override(base: T, section: Mapping[str, Any] | None, name: str) -> T:
 SECTIONS: dict[str, str] = {
     "robot": "regulate, turn", "traction": "regulate", "regulation": "regulate",
     "baseline": "regulate", "sim": "regulate, turn", "tyre": "turn", "turning": "turn",
-    "references": "turn"}
+    "references": "turn",
+    # the robot world (slipwmr.world.params, issue 13): read by `--world robot`
+    "control": "regulate, turn (--world robot)", "actuators": "regulate, turn (--world robot)",
+    "sensors": "regulate, turn (--world robot)",
+    "controller_model": "regulate, turn (--world robot)"}
 
 
 @dataclass(frozen=True)
@@ -637,4 +641,8 @@ def load_config(path: str | Path | None) -> Config:
                  turning_sim=override(TurningSim(), sim, "sim"),
                  turning_overrides=dict(data.get("turning") or {}))
     cfg.turning_gains()
+    if any(k in data for k in ("control", "actuators", "sensors", "controller_model")):
+        from slipwmr.world.params import world_from_dict
+
+        world_from_dict(data)  # the robot world's sections obey their rules for every command
     return cfg

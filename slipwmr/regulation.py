@@ -614,6 +614,7 @@ def reproduce(out: Path, note: Any = None, grid: bool = True) -> dict[str, Any]:
                     "start (1, 1, 1e-3), 400 s": phases["small_heading"]},
                    Path(out) / P.PHASE_FIGURE)
     phase_summary = {k: _phase_claim(r) for k, r in phases.items()}
+    (Path(out) / "phases.json").write_text(json.dumps(phase_summary, indent=2) + "\n")
     for k, c in phase_summary.items():
         say(f"{k}: final position error {c['final_position_error_m']:.3g} m at "
             f"{c['t_final_s']:.0f} s, pre-manoeuvre until {c['sigma_started_at_s']} s, parked "
@@ -678,6 +679,10 @@ def add_parser(subparsers: Any) -> None:
                    help="refuse starts with y10 w10 < 0 (outside the paper's condition)")
     p.add_argument("--no-baseline", action="store_true", help="skip the baseline run")
     p.add_argument("--no-plots", action="store_true", help="write csv/json only")
+    p.add_argument("--world", choices=("ideal", "robot"), default="ideal",
+                   help="ideal (the paper's loop, default) or robot (sampled control, "
+                        "drive, sensors; TOML [control] [actuators] [sensors] "
+                        "[controller_model]; slipwmr.world)")
     p.set_defaults(func=run)
 
 
@@ -689,6 +694,11 @@ def run(args: argparse.Namespace) -> int:
             is written).
         DivergenceError: the chosen law diverged (after writing its rows and metrics).
     """
+    if args.world == "robot":
+        from slipwmr.world.cli import regulate
+
+        check_output_target(args.out)
+        return regulate(args)
     setup = setup_from_toml(args.params)
     if args.t_final is not None:
         setup = replace(setup, sim=replace(setup.sim, t_final=float(args.t_final)))

@@ -438,6 +438,10 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--no-plots", action="store_true", help="write csv/json only")
     p.add_argument("--grid", action="store_true",
                    help="also run mu in {0.3, 0.5, 0.7} x v in {1, 2, 3} m/s (grid.json)")
+    p.add_argument("--world", choices=("ideal", "robot"), default="ideal",
+                   help="ideal (the paper's loop, default) or robot (sampled control, "
+                        "drive, sensors; TOML [control] [actuators] [sensors] "
+                        "[controller_model]; slipwmr.world)")
     p.set_defaults(func=run)
 
 
@@ -549,6 +553,11 @@ def run(args: argparse.Namespace) -> int:
         DivergenceError: the ESC run diverged or ended early (after writing its rows and
             metrics, whole).
     """
+    if args.world == "robot":
+        from slipwmr.world.cli import turn
+
+        check_output_target(args.out)
+        return turn(args)
     cfg = load_config(args.params)
     tyre, gains = _from_config(cfg, args.mu)
     sim = cfg.turning_sim

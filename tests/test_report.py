@@ -214,7 +214,9 @@ def test_reproduce_verdicts_are_recomputed_from_the_files(rep: Path) -> None:
     for g in grid:
         g["meets_bars"] = all(g["bars"].values())
     printed = json.loads((rep / "turning" / "speed_law_paper" / "metrics.json").read_text())
+    phases = json.loads((rep / "regulation" / "phases.json").read_text())
     rows = [*R.paper_check_claim(items), *R.regulation_claims(by_law, "corrected"),
+            *R.phase_claims(phases["long_run"], phases["small_heading"]),
             *R.turning_claims(main, grid, printed)]
     claims = json.loads((rep / "claims.json").read_text())
     assert [(c["claim"], c["verdict"]) for c in claims] == [(r.claim, r.verdict) for r in rows]

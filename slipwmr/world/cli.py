@@ -11,8 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -28,6 +26,9 @@ TURNING_SECTIONS = ("robot", "tyre", "turning", "sim", *WORLD_SECTIONS)
 
 
 def _sections(path: Path | None, known: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    from slipwmr.params import load_config
+
+    load_config(path)  # every section of the file obeys its rules, whichever command reads it
     data = load_toml(path) if path is not None else {}
     unknown = sorted(set(data) - set(known))
     if unknown:
@@ -72,18 +73,13 @@ def regulation_from_toml(path: Path | None) -> RobotRegulation:
 
 
 def _write(out_dir: Path, res: Any, metrics: dict[str, Any]) -> None:
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    """The run folder, whole or not at all (:func:`slipwmr.outputs.atomic_output_dir`)."""
+    from slipwmr.outputs import atomic_output_dir
+
+    with atomic_output_dir(out_dir) as tmp:
         res.to_csv(tmp / "trajectory.csv")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True,
                                                      default=str) + "\n")
-        out_dir.mkdir(parents=True, exist_ok=True)
-        for f in tmp.iterdir():
-            shutil.move(str(f), str(out_dir / f.name))
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def regulate(args: argparse.Namespace) -> int:
