@@ -38,14 +38,15 @@ def _collect() -> tuple[list, list[str]]:  # type: ignore[type-arg]
 
 
 def _generate(out: Path) -> None:
-    from derive import emit
+    from derive import emit, registry
 
     t0 = time.perf_counter()
     specs, missing = _collect()
     t1 = time.perf_counter()
     print(f"derive: {len(specs)} functions from the registry in {t1 - t0:.1f} s")
     timings: dict[str, float] = {}
-    manifest = emit.emit(specs, out, missing_modules=missing, timings=timings)
+    manifest = emit.emit(specs, out, missing_modules=missing, timings=timings,
+                         composed=registry.all_composed())
     t2 = time.perf_counter()
     if manifest["paper_check"] is None:
         print("WARNING: derive.check.run does not exist: the paper check was NOT run",

@@ -268,7 +268,8 @@ def tool_versions() -> dict[str, str]:
 
 def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = True,
          missing_modules: Sequence[str] = (),
-         timings: dict[str, float] | None = None) -> dict[str, Any]:
+         timings: dict[str, float] | None = None,
+         composed: Sequence[Any] = ()) -> dict[str, Any]:
     """Write every artifact of ``specs`` into ``out_dir`` (which should be empty).
 
     Args:
@@ -321,6 +322,7 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
         if domain:
             entry["domain"] = {k: [float(lo), float(hi)] for k, lo, hi in domain}
         funcs[spec.name] = entry
+    _emit_composed(composed, built, funcs, out_dir)
     lap("casadi")
     c_files: dict[str, str] = {}
     if built:
@@ -348,6 +350,33 @@ def emit(specs: Sequence[FunctionSpec], out_dir: Path, *, paper_check: bool = Tr
     }
     (out_dir / MANIFEST).write_text(json.dumps(manifest, sort_keys=True, indent=2) + "\n")
     return manifest
+
+
+def _emit_composed(composed: Sequence[Any], built: list[Any], funcs: dict[str, Any],
+                   out_dir: Path) -> None:
+    """Build each :class:`derive.spec.ComposedSpec` from the built functions (hook, H)."""
+    by_name = {f.name(): f for f in built}
+    for cs in sorted(composed, key=lambda c: c.name):
+        if not _NAME_RE.match(cs.name) or cs.name in funcs:
+            raise EmitError(f"composed function name {cs.name!r} malformed or emitted twice")
+        f = cs.build(dict(by_name))
+        path = out_dir / f"{cs.name}.casadi"
+        f.save(str(path))
+        built.append(f)
+        funcs[cs.name] = {
+            "file": path.name, "sha256": sha256_file(path),
+            "expr_sha256": sha256_bytes(json.dumps(
+                [cs.name, [funcs[u]["expr_sha256"] for u in cs.uses]]).encode()),
+            "inputs": [{"name": n, "shape": [len(lab), 1], "labels": list(lab),
+                        "units": list(un), "symbols": list(lab), "positive": [False] * len(lab)}
+                       for n, lab, un in cs.inputs],
+            "outputs": [{"name": n, "shape": [len(lab), 1], "labels": list(lab),
+                         "units": list(un)} for n, lab, un in cs.outputs],
+            "equations": list(cs.equations), "derive_fn": _qualname(cs.derive_fn),
+            "docline": _docline(cs.derive_fn), "notes": cs.notes, "tags": list(cs.tags),
+            "heads": [], "composed_from": list(cs.uses),
+            "n_instructions": int(f.n_instructions()), "n_nodes": int(f.n_nodes()),
+        }
 
 
 # --- freshness comparison -----------------------------------------------------------
@@ -550,6 +579,8 @@ def generate(out_dir: Path, specs: Sequence[FunctionSpec] | None = None,
 
         specs, missing = registry.collect()
         missing_modules = missing
+        return emit(list(specs), out_dir, missing_modules=list(missing_modules or ()),
+                    composed=registry.all_composed())
     return emit(list(specs), out_dir, missing_modules=list(missing_modules or ()))
 
 

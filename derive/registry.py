@@ -23,6 +23,7 @@ MODULES: tuple[str, ...] = (
     "derive.turning",
     "derive.observer",
     "derive.robot",
+    "derive.estimation",
 )
 _NAME_RE = re.compile(r"^[a-z][a-z0-9]*_[a-z0-9][a-z0-9_]*$")
 
@@ -97,4 +98,16 @@ def by_module() -> dict[str, list[str]]:
         if importlib.util.find_spec(mod_name) is None:
             continue
         out[mod_name] = [s.name for s in _module_specs(mod_name)]
+    return out
+
+
+def all_composed() -> list[object]:
+    """Return every module's ``emit_composed()`` (:class:`derive.spec.ComposedSpec`) list."""
+    out: list[object] = []
+    for mod_name in MODULES:
+        if importlib.util.find_spec(mod_name) is None:
+            continue
+        fn = getattr(importlib.import_module(mod_name), "emit_composed", None)
+        if fn is not None:
+            out.extend(fn())
     return out

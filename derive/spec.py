@@ -85,3 +85,31 @@ def port(name: str, entries: list[sp.Expr] | sp.MatrixBase,
     if units is None:
         units = [S.unit_of(e) for e in ents]  # type: ignore[arg-type]
     return Port(name, ents, tuple(labels), tuple(units))
+
+
+@dataclass(frozen=True)
+class ComposedSpec:
+    """One function built in CasADi from already-emitted functions (e.g. by ``ca.jacobian``).
+
+    Hook for derivations whose last step is algorithmic differentiation or composition of
+    emitted expressions (the EKF of :mod:`derive.estimation`): nothing is retyped, the
+    builder only calls and differentiates the translated functions. Emitted after every
+    :class:`FunctionSpec`, into ``generated/`` and the C bundle, by :func:`derive.emit.emit`.
+
+    Attributes:
+        name: ``<group>_<quantity>``.
+        build: ``{name: casadi.Function of every FunctionSpec} -> casadi.Function``.
+        inputs, outputs: ``(port name, labels, units)`` per port, in order.
+        uses: names of the emitted functions it is built from (recorded in the manifest).
+        equations, derive_fn, notes, tags: as in :class:`FunctionSpec`.
+    """
+
+    name: str
+    build: Callable[[dict[str, object]], object]
+    inputs: tuple[tuple[str, tuple[str, ...], tuple[str, ...]], ...]
+    outputs: tuple[tuple[str, tuple[str, ...], tuple[str, ...]], ...]
+    uses: tuple[str, ...]
+    equations: tuple[str, ...]
+    derive_fn: Callable[..., object]
+    notes: str = ""
+    tags: tuple[str, ...] = field(default_factory=tuple)

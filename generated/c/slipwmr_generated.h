@@ -17,6 +17,96 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
+int estimation_h_accel(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_h_accel_checkout(void);
+void estimation_h_accel_release(int mem);
+void estimation_h_accel_incref(void);
+void estimation_h_accel_decref(void);
+casadi_int estimation_h_accel_n_in(void);
+casadi_int estimation_h_accel_n_out(void);
+casadi_real estimation_h_accel_default_in(casadi_int i);
+const char* estimation_h_accel_name_in(casadi_int i);
+const char* estimation_h_accel_name_out(casadi_int i);
+const casadi_int* estimation_h_accel_sparsity_in(casadi_int i);
+const casadi_int* estimation_h_accel_sparsity_out(casadi_int i);
+int estimation_h_accel_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_h_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_h_accel_SZ_ARG 3
+#define estimation_h_accel_SZ_RES 1
+#define estimation_h_accel_SZ_IW 0
+#define estimation_h_accel_SZ_W 0
+int estimation_h_encoder(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_h_encoder_checkout(void);
+void estimation_h_encoder_release(int mem);
+void estimation_h_encoder_incref(void);
+void estimation_h_encoder_decref(void);
+casadi_int estimation_h_encoder_n_in(void);
+casadi_int estimation_h_encoder_n_out(void);
+casadi_real estimation_h_encoder_default_in(casadi_int i);
+const char* estimation_h_encoder_name_in(casadi_int i);
+const char* estimation_h_encoder_name_out(casadi_int i);
+const casadi_int* estimation_h_encoder_sparsity_in(casadi_int i);
+const casadi_int* estimation_h_encoder_sparsity_out(casadi_int i);
+int estimation_h_encoder_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_h_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_h_encoder_SZ_ARG 3
+#define estimation_h_encoder_SZ_RES 1
+#define estimation_h_encoder_SZ_IW 0
+#define estimation_h_encoder_SZ_W 0
+int estimation_h_gyro(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_h_gyro_checkout(void);
+void estimation_h_gyro_release(int mem);
+void estimation_h_gyro_incref(void);
+void estimation_h_gyro_decref(void);
+casadi_int estimation_h_gyro_n_in(void);
+casadi_int estimation_h_gyro_n_out(void);
+casadi_real estimation_h_gyro_default_in(casadi_int i);
+const char* estimation_h_gyro_name_in(casadi_int i);
+const char* estimation_h_gyro_name_out(casadi_int i);
+const casadi_int* estimation_h_gyro_sparsity_in(casadi_int i);
+const casadi_int* estimation_h_gyro_sparsity_out(casadi_int i);
+int estimation_h_gyro_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_h_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_h_gyro_SZ_ARG 3
+#define estimation_h_gyro_SZ_RES 1
+#define estimation_h_gyro_SZ_IW 0
+#define estimation_h_gyro_SZ_W 0
+int estimation_h_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_h_pose_checkout(void);
+void estimation_h_pose_release(int mem);
+void estimation_h_pose_incref(void);
+void estimation_h_pose_decref(void);
+casadi_int estimation_h_pose_n_in(void);
+casadi_int estimation_h_pose_n_out(void);
+casadi_real estimation_h_pose_default_in(casadi_int i);
+const char* estimation_h_pose_name_in(casadi_int i);
+const char* estimation_h_pose_name_out(casadi_int i);
+const casadi_int* estimation_h_pose_sparsity_in(casadi_int i);
+const casadi_int* estimation_h_pose_sparsity_out(casadi_int i);
+int estimation_h_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_h_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_h_pose_SZ_ARG 3
+#define estimation_h_pose_SZ_RES 1
+#define estimation_h_pose_SZ_IW 0
+#define estimation_h_pose_SZ_W 0
+int estimation_process(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_process_checkout(void);
+void estimation_process_release(int mem);
+void estimation_process_incref(void);
+void estimation_process_decref(void);
+casadi_int estimation_process_n_in(void);
+casadi_int estimation_process_n_out(void);
+casadi_real estimation_process_default_in(casadi_int i);
+const char* estimation_process_name_in(casadi_int i);
+const char* estimation_process_name_out(casadi_int i);
+const casadi_int* estimation_process_sparsity_in(casadi_int i);
+const casadi_int* estimation_process_sparsity_out(casadi_int i);
+int estimation_process_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_process_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_process_SZ_ARG 3
+#define estimation_process_SZ_RES 1
+#define estimation_process_SZ_IW 0
+#define estimation_process_SZ_W 0
 int model_design_forces(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int model_design_forces_checkout(void);
 void model_design_forces_release(int mem);
@@ -611,6 +701,96 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
 #define turning_tyre_SZ_RES 1
 #define turning_tyre_SZ_IW 0
 #define turning_tyre_SZ_W 0
+int estimation_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_predict_checkout(void);
+void estimation_predict_release(int mem);
+void estimation_predict_incref(void);
+void estimation_predict_decref(void);
+casadi_int estimation_predict_n_in(void);
+casadi_int estimation_predict_n_out(void);
+casadi_real estimation_predict_default_in(casadi_int i);
+const char* estimation_predict_name_in(casadi_int i);
+const char* estimation_predict_name_out(casadi_int i);
+const casadi_int* estimation_predict_sparsity_in(casadi_int i);
+const casadi_int* estimation_predict_sparsity_out(casadi_int i);
+int estimation_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_predict_SZ_ARG 6
+#define estimation_predict_SZ_RES 2
+#define estimation_predict_SZ_IW 0
+#define estimation_predict_SZ_W 0
+int estimation_update_accel(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_update_accel_checkout(void);
+void estimation_update_accel_release(int mem);
+void estimation_update_accel_incref(void);
+void estimation_update_accel_decref(void);
+casadi_int estimation_update_accel_n_in(void);
+casadi_int estimation_update_accel_n_out(void);
+casadi_real estimation_update_accel_default_in(casadi_int i);
+const char* estimation_update_accel_name_in(casadi_int i);
+const char* estimation_update_accel_name_out(casadi_int i);
+const casadi_int* estimation_update_accel_sparsity_in(casadi_int i);
+const casadi_int* estimation_update_accel_sparsity_out(casadi_int i);
+int estimation_update_accel_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_update_accel_SZ_ARG 6
+#define estimation_update_accel_SZ_RES 4
+#define estimation_update_accel_SZ_IW 0
+#define estimation_update_accel_SZ_W 0
+int estimation_update_encoder(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_update_encoder_checkout(void);
+void estimation_update_encoder_release(int mem);
+void estimation_update_encoder_incref(void);
+void estimation_update_encoder_decref(void);
+casadi_int estimation_update_encoder_n_in(void);
+casadi_int estimation_update_encoder_n_out(void);
+casadi_real estimation_update_encoder_default_in(casadi_int i);
+const char* estimation_update_encoder_name_in(casadi_int i);
+const char* estimation_update_encoder_name_out(casadi_int i);
+const casadi_int* estimation_update_encoder_sparsity_in(casadi_int i);
+const casadi_int* estimation_update_encoder_sparsity_out(casadi_int i);
+int estimation_update_encoder_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_update_encoder_SZ_ARG 6
+#define estimation_update_encoder_SZ_RES 4
+#define estimation_update_encoder_SZ_IW 0
+#define estimation_update_encoder_SZ_W 0
+int estimation_update_gyro(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_update_gyro_checkout(void);
+void estimation_update_gyro_release(int mem);
+void estimation_update_gyro_incref(void);
+void estimation_update_gyro_decref(void);
+casadi_int estimation_update_gyro_n_in(void);
+casadi_int estimation_update_gyro_n_out(void);
+casadi_real estimation_update_gyro_default_in(casadi_int i);
+const char* estimation_update_gyro_name_in(casadi_int i);
+const char* estimation_update_gyro_name_out(casadi_int i);
+const casadi_int* estimation_update_gyro_sparsity_in(casadi_int i);
+const casadi_int* estimation_update_gyro_sparsity_out(casadi_int i);
+int estimation_update_gyro_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_update_gyro_SZ_ARG 6
+#define estimation_update_gyro_SZ_RES 4
+#define estimation_update_gyro_SZ_IW 0
+#define estimation_update_gyro_SZ_W 0
+int estimation_update_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_update_pose_checkout(void);
+void estimation_update_pose_release(int mem);
+void estimation_update_pose_incref(void);
+void estimation_update_pose_decref(void);
+casadi_int estimation_update_pose_n_in(void);
+casadi_int estimation_update_pose_n_out(void);
+casadi_real estimation_update_pose_default_in(casadi_int i);
+const char* estimation_update_pose_name_in(casadi_int i);
+const char* estimation_update_pose_name_out(casadi_int i);
+const casadi_int* estimation_update_pose_sparsity_in(casadi_int i);
+const casadi_int* estimation_update_pose_sparsity_out(casadi_int i);
+int estimation_update_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_update_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_update_pose_SZ_ARG 6
+#define estimation_update_pose_SZ_RES 4
+#define estimation_update_pose_SZ_IW 0
+#define estimation_update_pose_SZ_W 0
 void slipwmr_generated_casadi_version(int* major, int* minor, int* patch);
 int slipwmr_generated_casadi_int_size(void);
 int slipwmr_generated_casadi_real_size(void);

@@ -1,0 +1,226 @@
+"""Estimation (issue 15, ours): an extended Kalman filter on the full slip plant.
+
+Nothing here is in the paper (its laws assume ``v1, v2, eta'`` and the slip measured).
+
+* :func:`process_rhs`: the process model, the full plant of :func:`derive.model.full_plant_rhs`
+  (Eqs. 1b, 2, 6, 10, 11; torque inputs) with the Magic Formula peak factors scaled by the
+  friction state ``mu_e`` (``K1 -> K1 mu_e / mu_n``: the tyre parameters are given at the
+  nominal friction ``mu_n``) and augmented by ``mu_e`` and the gyro bias ``b_g``, both
+  random walks (zero drift; their process noise is the tuning's ``q``).
+* :func:`h_encoder`, :func:`h_gyro`, :func:`h_accel`, :func:`h_pose`: measurement models.
+  Encoders: the wheel speeds (the sensor differences quantised angles; the quantisation
+  enters the tuning as noise, ``2 (2 pi / cpr)^2 / 12 / Ts^2``). Gyro: ``phi' + b_g``.
+  Accelerometer: the specific force at ``(mx, my)`` from F's derived kinematics
+  (:func:`derive.robot.imu`, bias-free, noise-free). Pose source: ``x0, y0, phi``.
+* :func:`emit_composed`: the filter itself, built in CasADi from the emitted functions by
+  algorithmic differentiation (``ca.jacobian``; no finite differences, nothing retyped):
+  ``estimation_predict`` (one RK4 step of length ``dt`` of the state, ``P+ = F P F' + Q dt``
+  with ``F`` the Jacobian of the RK4 map) and ``estimation_update_<sensor>`` (Joseph form;
+  innovation and NIS). Covariances travel column-major-flattened (``P`` is ``n^2`` long);
+  ``Q`` (spectral densities) and ``R`` (variances) are diagonals.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import cache
+from typing import Any
+
+import casadi as ca
+import sympy as sp
+
+from derive import model, robot
+from derive import symbols as S
+from derive.spec import ComposedSpec, FunctionSpec, port
+
+_sym = S._sym
+mu_e = _sym("mu_e", "1", r"\hat\mu", "(ours) friction coefficient as an estimated EKF state")
+mu_n = _sym("mu_n", "1", r"\mu_n", "(ours) friction coefficient the tyre's K1x, K1y are given at",
+            positive=True)
+
+#: EKF state: the full plant state, then the friction and the gyro bias.
+X_EKF: tuple[sp.Symbol, ...] = (*S.X_FULL, mu_e, robot.b_g)
+#: EKF model parameters: the full plant's, the nominal friction and the IMU position.
+P_EKF: tuple[sp.Symbol, ...] = (*S.P_FULL, mu_n, robot.mx, robot.my)
+U_EKF: tuple[sp.Symbol, ...] = (S.tau1, S.tau2)
+NX = len(X_EKF)
+
+
+def _friction_scaled(e: sp.Expr | sp.Matrix) -> Any:
+    """Scale the Magic Formula peak factors by the friction state: ``K1 -> K1 mu_e / mu_n``."""
+    return e.xreplace({S.K1x: S.K1x * mu_e / mu_n, S.K1y: S.K1y * mu_e / mu_n})
+
+
+@cache
+def process_rhs() -> sp.Matrix:
+    """Eqs. 1b, 2, 6, 10, 11 (ours, augmented): ``d/dt [x_full, mu_e, b_g]``.
+
+    The full plant with ``K1x, K1y`` scaled by ``mu_e / mu_n``; ``mu_e`` and ``b_g`` are
+    random walks, so their drift is zero.
+    """
+    f = _friction_scaled(model.full_plant_rhs())
+    return sp.Matrix([*f, 0, 0])
+
+
+def h_encoder() -> sp.Matrix:
+    """Encoders (ours): the wheel spin rates ``[th1_dot, th2_dot]``."""
+    return sp.Matrix([S.th1_dot, S.th2_dot])
+
+
+def h_gyro() -> sp.Matrix:
+    """Eqs. 3-5 (ours, sensor): gyro reading ``phi' + b_g = (v1 - v2)/(2 b) + b_g``."""
+    return sp.Matrix([model.world_velocity_of_com()[2] + robot.b_g])
+
+
+@cache
+def h_accel() -> sp.Matrix:
+    """Eqs. 3-6, 11 (ours, sensor): accelerometer specific force at ``(mx, my)``, body frame.
+
+    F's derived IMU model (:func:`derive.robot.imu`) without noise and bias, with the
+    friction state in the tyre forces.
+    """
+    acc = robot.imu()[1:3, 0]
+    zero = {robot.sig_a: 0, robot.b_ax: 0, robot.b_ay: 0, robot.n_ax: 0, robot.n_ay: 0}
+    return sp.Matrix(_friction_scaled(acc.xreplace(zero)))
+
+
+def h_pose() -> sp.Matrix:
+    """Pose source (ours): ``[x0, y0, phi]`` of ``P_o``."""
+    return sp.Matrix([S.x0, S.y0, S.phi])
+
+
+#: sensor name -> (measurement model, labels, units, uses the torques)
+SENSORS: dict[str, tuple[Callable[[], sp.Matrix], tuple[str, ...], tuple[str, ...]]] = {
+    "encoder": (h_encoder, ("w1", "w2"), ("1/s", "1/s")),
+    "gyro": (h_gyro, ("gyro",), ("1/s",)),
+    "accel": (h_accel, ("acc_x", "acc_y"), ("m/s^2", "m/s^2")),
+    "pose": (h_pose, ("x0_m", "y0_m", "phi_m"), ("m", "m", "1")),
+}
+
+
+def _state_units() -> tuple[str, ...]:
+    return tuple(S.unit_of(s) for s in X_EKF)
+
+
+def _xdot_units() -> list[str]:
+    table = {"m": "m/s", "1": "1/s", "m/s": "m/s^2", "1/s": "1/s^2"}
+    return [table[u] for u in _state_units()]
+
+
+def emit_specs() -> list[FunctionSpec]:
+    """The estimator's SymPy pieces: process model and one measurement model per sensor."""
+    x, u, p = port("x", list(X_EKF)), port("u", list(U_EKF)), port("p", list(P_EKF))
+    dots = [f"{s.name}_dot" if not s.name.endswith("_dot") else s.name.replace("_dot", "_ddot")
+            for s in X_EKF]
+    dom = (("v1", 0.5, 3.0), ("v2", 0.5, 3.0), ("eps_v", 1e-3, 1e-1), ("mu_e", 0.2, 1.0))
+    specs = [FunctionSpec("estimation_process", (x, u, p),
+                          (port("xdot", process_rhs(), dots, _xdot_units()),),
+                          ("1b", "2", "6", "10", "11"), process_rhs,
+                          notes="ours: full plant, K1 scaled by mu_e/mu_n, random-walk mu_e, b_g",
+                          domain=dom)]
+    for name, (h, labels, units) in SENSORS.items():
+        specs.append(FunctionSpec(f"estimation_h_{name}", (x, u, p),
+                                  (port("y", h(), list(labels), list(units)),),
+                                  (), h, notes=f"ours: {name} measurement model", domain=dom))
+    return specs
+
+
+# --- the filter, composed in CasADi -------------------------------------------------------
+
+
+def _labels_p() -> tuple[str, ...]:
+    return tuple(f"P_{i}_{j}" for j in range(NX) for i in range(NX))
+
+
+def _p_units() -> tuple[str, ...]:
+    u = _state_units()
+    return tuple(f"{u[i]}*{u[j]}" if u[i] != "1" or u[j] != "1" else "1"
+                 for j in range(NX) for i in range(NX))
+
+
+def _rk4(f: ca.Function, x: ca.SX, u: ca.SX, p: ca.SX, dt: ca.SX) -> ca.SX:
+    k1 = f(x, u, p)
+    k2 = f(x + dt / 2 * k1, u, p)
+    k3 = f(x + dt / 2 * k2, u, p)
+    k4 = f(x + dt * k3, u, p)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def build_predict(funcs: dict[str, Any]) -> ca.Function:
+    """EKF prediction (ours): one RK4 step of ``estimation_process`` and its covariance.
+
+    ``x+ = RK4(x, tau, dt)``, ``F = d x+ / d x`` by ``ca.jacobian`` (algorithmic
+    differentiation of the emitted process model), ``P+ = F P F' + diag(q) dt``,
+    symmetrised.
+    """
+    f = funcs["estimation_process"]
+    x, P, u = ca.SX.sym("x", NX), ca.SX.sym("P", NX * NX), ca.SX.sym("tau", 2)
+    q, p, dt = ca.SX.sym("q", NX), ca.SX.sym("p", len(P_EKF)), ca.SX.sym("dt")
+    xn = _rk4(f, x, u, p, dt)
+    F = ca.jacobian(xn, x)
+    Pm = ca.reshape(P, NX, NX)
+    Pn = F @ Pm @ F.T + ca.diag(q) * dt
+    Pn = (Pn + Pn.T) / 2
+    return ca.Function("estimation_predict", [x, P, u, q, p, dt], [xn, ca.vec(Pn)],
+                       ["x", "P", "tau", "q", "p", "dt"], ["x_pred", "P_pred"])
+
+
+def build_update(sensor: str) -> Callable[[dict[str, Any]], ca.Function]:
+    """EKF update for ``sensor`` (ours): Joseph form, innovation and NIS.
+
+    ``H = dh/dx`` by ``ca.jacobian`` of the emitted measurement model, ``S = H P H' + R``,
+    ``K = P H' S^-1``, ``x+ = x + K e``, ``P+ = (I - K H) P (I - K H)' + K R K'``,
+    ``NIS = e' S^-1 e``.
+    """
+
+    def build(funcs: dict[str, Any]) -> ca.Function:
+        h = funcs[f"estimation_h_{sensor}"]
+        ny = h.numel_out(0)
+        x, P, y = ca.SX.sym("x", NX), ca.SX.sym("P", NX * NX), ca.SX.sym("y", ny)
+        r, u, p = ca.SX.sym("r", ny), ca.SX.sym("tau", 2), ca.SX.sym("p", len(P_EKF))
+        hx = h(x, u, p)
+        H = ca.jacobian(hx, x)
+        Pm = ca.reshape(P, NX, NX)
+        R = ca.diag(r)
+        Sm = H @ Pm @ H.T + R
+        Si = ca.inv(Sm)
+        K = Pm @ H.T @ Si
+        e = y - hx
+        A = ca.SX.eye(NX) - K @ H
+        Pn = A @ Pm @ A.T + K @ R @ K.T
+        Pn = (Pn + Pn.T) / 2
+        nis = e.T @ Si @ e
+        return ca.Function(f"estimation_update_{sensor}", [x, P, y, r, u, p],
+                           [x + K @ e, ca.vec(Pn), e, nis],
+                           ["x", "P", "y", "r", "tau", "p"], ["x_upd", "P_upd", "innov", "nis"])
+
+    return build
+
+
+def emit_composed() -> list[ComposedSpec]:
+    """The filter step: ``estimation_predict`` and ``estimation_update_<sensor>``."""
+    xs = tuple(s.name for s in X_EKF)
+    xu = _state_units()
+    ps = tuple(s.name for s in P_EKF)
+    pu = tuple(S.unit_of(s) for s in P_EKF)
+    pl, pun = _labels_p(), _p_units()
+    q_units = tuple(f"({v})^2*s" if v != "1" else "1/s" for v in xu)
+    tau = (("tau1", "tau2"), ("N*m", "N*m"))
+    out = [ComposedSpec(
+        "estimation_predict", build_predict,
+        (("x", xs, xu), ("P", pl, pun), ("tau", *tau), ("q", xs, q_units), ("p", ps, pu),
+         ("dt", ("dt",), ("s",))),
+        (("x_pred", xs, xu), ("P_pred", pl, pun)), ("estimation_process",),
+        ("1b", "2", "6", "10", "11"), build_predict,
+        notes="ours: RK4 step + covariance by algorithmic differentiation (ca.jacobian)")]
+    for name, (_h, labels, units) in SENSORS.items():
+        r_units = tuple(f"({v})^2" if v != "1" else "1" for v in units)
+        out.append(ComposedSpec(
+            f"estimation_update_{name}", build_update(name),
+            (("x", xs, xu), ("P", pl, pun), ("y", labels, units), ("r", labels, r_units),
+             ("tau", *tau), ("p", ps, pu)),
+            (("x_upd", xs, xu), ("P_upd", pl, pun), ("innov", labels, units),
+             ("nis", ("nis",), ("1",))),
+            (f"estimation_h_{name}",), (), build_update,
+            notes=f"ours: Joseph-form EKF update with the {name}; H by ca.jacobian"))
+    return out
