@@ -75,7 +75,8 @@ def test_untouched_committed_tree_loads() -> None:
     gen.clear_cache()
     gen.verify(COMMITTED)
     names = gen.functions(COMMITTED)
-    assert names == sorted(s.name for s in registry.all_specs())
+    assert names == sorted([s.name for s in registry.all_specs()]
+                           + [c.name for c in registry.all_composed()])  # type: ignore[attr-defined]
     for name in names:
         f = gen.load(name, COMMITTED)
         assert f.name() == name

@@ -144,30 +144,35 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
               "estimator": estimator, "sensors": sensors}
     nx = plant.fn.numel_in("x")
     ns, nk, na = (b.state0.size for b in (sensors, controller, actuators))
-    nxd = ns + nk + na
+    ne = estimator.state0.size  # (H hook) a stateful estimator: fn(y, xe, u_prev, p_est)
+    nxd = ns + nk + na + ne
     nw = len(sensors.noise_labels)
-    sizes = [b.params.size for b in (plant, actuators, controller, sensors)]
-    P = np.concatenate([plant.params, actuators.params, controller.params, sensors.params])
+    sizes = [b.params.size for b in (plant, actuators, controller, sensors, estimator)]
+    P = np.concatenate([plant.params, actuators.params, controller.params, sensors.params,
+                        estimator.params])
     x = ca.SX.sym("x", nx)
     xd = ca.SX.sym("xd", nxd)
     w = ca.SX.sym("w", nw)
     t = ca.SX.sym("t")
     Ps = ca.SX.sym("P", P.size)
     off = np.cumsum([0, *sizes])
-    pp, pa, pc, psn = (Ps[int(off[i]):int(off[i + 1])] for i in range(4))
-    xs, xk, xa = xd[:ns], xd[ns:ns + nk], xd[ns + nk:]
+    pp, pa, pc, psn, pe = (Ps[int(off[i]):int(off[i + 1])] for i in range(5))
+    xs, xk, xa, xe = xd[:ns], xd[ns:ns + nk], xd[ns + nk:ns + nk + na], xd[ns + nk + na:]
     if na < 2:
         raise InvalidParameterError("actuator state must end with the applied torques")
     u_prev = xa[na - 2:]
     y, xs_next = sensors.fn(x, xs, u_prev, w, psn)
-    xhat = estimator.fn(y)
+    if ne:
+        xhat, xe_next = estimator.fn(y, xe, u_prev, pe)
+    else:
+        xhat, xe_next = estimator.fn(y), ca.SX(0, 1)
     cmd, xk_next = controller.fn(xhat, xk, pc)
     u, xa_next = actuators.fn(cmd, y, xa, pa)
     if continuous is None:
         x_next = _rk4(lambda z: plant.fn(z, u, pp), x, ts / substeps, substeps)
     else:
         x_next = _rk4(lambda z: continuous(z, Ps), x, ts / substeps, substeps)
-    xd_next = ca.vertcat(xs_next, xk_next, xa_next)
+    xd_next = ca.vertcat(xs_next, xk_next, xa_next, xe_next)
     tick = ca.Function(f"{name}_tick", [x, xd, w, t, Ps], [x_next, xd_next, u],
                        ["x", "xd", "w", "t", "P"], ["x_next", "xd_next", "u"])
     sig = [y, cmd]
@@ -184,8 +189,10 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
     row = ca.vertcat(x, xd, u, *sig)
     rows = ca.Function(f"{name}_row", [x, xd, w, t, Ps], [row], ["x", "xd", "w", "t", "P"],
                        ["row"])
-    xd_labels = (*sensors.state_labels, *controller.state_labels, *actuators.state_labels)
-    xd_units = (*sensors.state_units, *controller.state_units, *actuators.state_units)
+    xd_labels = (*sensors.state_labels, *controller.state_labels, *actuators.state_labels,
+                 *estimator.state_labels)
+    xd_units = (*sensors.state_units, *controller.state_units, *actuators.state_units,
+                *estimator.state_units)
     labels = {"x": tuple(plant.state_labels), "xd": xd_labels,
               "u": tuple(actuators.out_labels), "sig": tuple(sig_labels)}
     units = {"x": tuple(plant.state_units), "xd": xd_units, "u": tuple(actuators.out_units),
@@ -203,7 +210,8 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
     for g, n in n_expected.items():
         if len(labels[g]) != n:
             raise InvalidParameterError(f"group {g}: {len(labels[g])} labels for {n} entries")
-    xd0 = np.concatenate([sensors.state0, controller.state0, actuators.state0])
+    xd0 = np.concatenate([sensors.state0, controller.state0, actuators.state0,
+                          estimator.state0])
     return WorldLoop(name, blocks, tick, rows, nx, nxd, nw, P, xd0, labels, units, ts,
                      substeps)
 

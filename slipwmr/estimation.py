@@ -1,0 +1,525 @@
+"""The estimator block of the robot world (issue 15): an EKF on the full slip plant.
+
+The filter step is emitted (``estimation_predict``, ``estimation_update_<sensor>``, built in
+derive/estimation.py by ``ca.jacobian`` of the derived models); this module only wires it
+into a :class:`slipwmr.world.blocks.Block` whose discrete state (in the loop's ``xd``) is
+``[xhat (10), P (100, column-major), mocap tick counter, NIS per sensor (4)]``, so one
+compiled call per horizon stays true. Each tick (the servo period ``Ts``):
+
+1. predict from the previous tick with the torques applied during it (``n_pred`` RK4
+   steps of ``Ts / n_pred``: the tyre is stiff at low speed);
+2. update with the encoders' differenced wheel speeds, the gyro, optionally the
+   accelerometer, and the pose source on the ticks where a new frame arrives.
+
+The controller is fed ``xhat[:8]`` (X_FULL order, the pass-through estimator's layout).
+
+Tuning (:class:`EstimatorTuning`, TOML ``[estimator]``): measurement variances default to
+the sensor models (noise variance, plus ``step^2/12`` per quantised reading, plus the
+accelerometer's unmodelled bias squared); process noise spectral densities are the
+documented defaults below.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from slipwmr import generated as gen
+from slipwmr.errors import DivergenceError, InvalidParameterError
+
+NX = 10
+SENSORS: tuple[str, ...] = ("encoder", "gyro", "accel", "pose")
+STATE_LABELS: tuple[str, ...] = ("x0", "y0", "phi", "eta_dot", "v1", "v2", "th1_dot",
+                                 "th2_dot", "mu_e", "b_g")
+STATE_UNITS: tuple[str, ...] = ("m", "m", "1", "m/s", "m/s", "m/s", "1/s", "1/s", "1", "1/s")
+ESTIMATORS: tuple[str, ...] = ("ekf", "truth")
+
+
+class EstimatorDivergedError(DivergenceError):
+    """The filter diverged: covariance not positive definite, or an innovation beyond bound."""
+
+
+@dataclass(frozen=True)
+class EstimatorTuning:
+    """``[estimator]``: the EKF's noise model and prior (NaN = derived from the sensors).
+
+    Attributes:
+        sensors: sensors the filter uses (of ``encoder, gyro, accel, pose``).
+        q_pose: position/heading process noise density [m^2/s, rad^2/s].
+        q_vel: body-velocity process noise density (eta_dot, v1, v2) [(m/s)^2/s].
+        q_wheel: wheel-speed process noise density [(rad/s)^2/s].
+        q_mu: friction random-walk density [1/s].
+        q_bias: gyro-bias random-walk density [(rad/s)^2/s].
+        r_encoder: wheel-speed variance [(rad/s)^2]; NaN: ``2 (2 pi/cpr)^2 / 12 / Ts^2``
+            (two quantised angles differenced).
+        r_gyro: gyro variance; NaN: ``gyro_noise^2``.
+        r_accel: accelerometer variance; NaN: ``acc_noise^2 + acc_bias^2`` (the bias is not
+            a filter state; treated as noise).
+        r_pos, r_heading: pose variances; NaN: ``mocap_pos_noise^2 + step``,
+            ``mocap_heading_noise^2``.
+        mu0, mu0_std: prior friction and its std (the filter does not know the plant's mu).
+        p0_pose, p0_vel, p0_wheel, p0_bias: prior stds [m or rad, m/s, rad/s, rad/s].
+        n_pred: RK4 steps per tick in the prediction (0: the loop's substeps).
+        nis_bound: an innovation whose NIS exceeds this stops the run (divergence).
+    """
+
+    sensors: tuple[str, ...] = ("encoder", "gyro", "pose")
+    q_pose: float = 1e-8
+    q_vel: float = 1e-3
+    q_wheel: float = 1e-1
+    q_mu: float = 1e-3
+    q_bias: float = 1e-9
+    r_encoder: float = math.nan
+    r_gyro: float = math.nan
+    r_accel: float = math.nan
+    r_pos: float = math.nan
+    r_heading: float = math.nan
+    mu0: float = 0.5
+    mu0_std: float = 0.25
+    p0_pose: float = 1e-3
+    p0_vel: float = 1e-2
+    p0_wheel: float = 1e-1
+    p0_bias: float = 3e-3
+    n_pred: int = 0
+    nis_bound: float = 1e6
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "sensors":
+                bad = [s for s in v if s not in SENSORS]
+                if bad or not v:
+                    raise InvalidParameterError(f"estimator.sensors = {list(v)}: each must be "
+                                                f"one of {list(SENSORS)} (at least one)")
+                continue
+            if isinstance(v, float) and math.isnan(v) and f.name.startswith("r_"):
+                continue
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InvalidParameterError(f"estimator.{f.name} = {v!r}: must be a finite "
+                                            "number")
+            if f.name.startswith(("q_", "r_")) and v < 0:
+                raise InvalidParameterError(f"estimator.{f.name} = {v!r}: a noise must be >= 0")
+            if f.name.startswith(("p0_", "mu0_std")) and v <= 0:
+                raise InvalidParameterError(f"estimator.{f.name} = {v!r}: a prior std must be "
+                                            "> 0 (else the prior covariance is not positive "
+                                            "definite)")
+        if self.n_pred < 0 or float(self.n_pred) != int(self.n_pred):
+            raise InvalidParameterError(f"estimator.n_pred = {self.n_pred!r}: an integer >= 0")
+        if self.nis_bound <= 0:
+            raise InvalidParameterError(f"estimator.nis_bound = {self.nis_bound!r}: must be > 0")
+
+    def q(self) -> NDArray[np.float64]:
+        """Process noise spectral densities, EKF state order."""
+        return np.array([self.q_pose] * 3 + [self.q_vel] * 3 + [self.q_wheel] * 2
+                        + [self.q_mu, self.q_bias])
+
+    def p0(self) -> NDArray[np.float64]:
+        """Prior covariance (diagonal, column-major flattened); checked positive definite."""
+        d = np.array([self.p0_pose] * 3 + [self.p0_vel] * 3 + [self.p0_wheel] * 2
+                     + [self.mu0_std, self.p0_bias]) ** 2
+        return np.diag(d).ravel(order="F")
+
+    def r(self, sensors: Any, ts: float) -> dict[str, NDArray[np.float64]]:
+        """Measurement variances per sensor, the NaN ones derived from ``sensors``.
+
+        Raises:
+            InvalidParameterError: a derived variance that is not > 0 (the innovation
+                covariance would not be positive definite).
+        """
+        step = 2 * math.pi / sensors.encoder_cpr
+        d = {
+            "encoder": _or(self.r_encoder, 2 * step**2 / 12 / ts**2),
+            "gyro": _or(self.r_gyro, sensors.gyro_noise**2),
+            "accel": _or(self.r_accel, sensors.acc_noise**2 + sensors.acc_bias**2),
+            "pos": _or(self.r_pos, sensors.mocap_pos_noise**2),
+            "heading": _or(self.r_heading, sensors.mocap_heading_noise**2),
+        }
+        for k, v in d.items():
+            s = k if k not in ("pos", "heading") else "pose"
+            if s in self.sensors and not v > 0:
+                raise InvalidParameterError(
+                    f"estimator.r_{k} = {v!r} (derived from [sensors] when not given): the "
+                    f"measurement covariance of the {s} must be positive definite (> 0)")
+        return {"encoder": np.full(2, d["encoder"]), "gyro": np.array([d["gyro"]]),
+                "accel": np.full(2, d["accel"]),
+                "pose": np.array([d["pos"], d["pos"], d["heading"]])}
+
+
+def _or(v: float, default: float) -> float:
+    return default if math.isnan(v) else float(v)
+
+
+def tuning_from_dict(section: Mapping[str, Any] | None) -> EstimatorTuning:
+    """``[estimator]`` of a TOML file -> :class:`EstimatorTuning` (unknown keys refused)."""
+    if not section:
+        return EstimatorTuning()
+    known = {f.name for f in fields(EstimatorTuning)}
+    bad = sorted(set(section) - known)
+    if bad:
+        raise InvalidParameterError(f"[estimator]: unknown keys {bad}; known: {sorted(known)}")
+    kw = dict(section)
+    if "sensors" in kw:
+        kw["sensors"] = tuple(kw["sensors"])
+    return EstimatorTuning(**kw)
+
+
+def p_ekf(p_model: Mapping[str, float], mu_n: float, sensors: Any) -> NDArray[np.float64]:
+    """The ``p`` input of the emitted filter by label (the controller's model, not the plant)."""
+    info = gen.describe("estimation_process").input("p")
+    vals = {**p_model, "mu_n": mu_n, "mx": sensors.imu_x, "my": sensors.imu_y}
+    return np.array([float(vals[k]) for k in info.labels])
+
+
+def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: int,
+              x_start: NDArray[np.float64], n_pred: int,
+              tuning: EstimatorTuning | None = None) -> Any:
+    """The EKF as a stateful estimator :class:`~slipwmr.world.blocks.Block`.
+
+    Args:
+        world: the robot world's settings (``sensors``, ``actuators.ts``).
+        p_model: the controller model's full-plant parameters by label (its tyre's K1 at
+            friction ``mu_n``).
+        mu_n: the friction the model's ``K1x, K1y`` are given at.
+        n_mocap: ticks per pose frame (as the sensors block).
+        x_start: the start state (the filter's prior mean; its ``mu`` is ``tuning.mu0``).
+        n_pred: RK4 steps per tick of the prediction (when ``tuning.n_pred`` is 0).
+        tuning: noise model and prior.
+    """
+    from slipwmr.world.blocks import Block
+
+    tn = tuning or EstimatorTuning()
+    ts = float(world.actuators.ts)
+    steps = int(tn.n_pred or n_pred)
+    pred = gen.load("estimation_predict")
+    upd = {s: gen.load(f"estimation_update_{s}") for s in SENSORS}
+    r = tn.r(world.sensors, ts)
+    y = ca.SX.sym("y", 11)
+    ne = NX + NX * NX + 1 + len(SENSORS)
+    xe, up = ca.SX.sym("xe", ne), ca.SX.sym("u_prev", 2)
+    npe = pred.numel_in("p")
+    pe = ca.SX.sym("p_est", npe + NX + 1)
+    p, q, nm = pe[:npe], pe[npe:npe + NX], pe[npe + NX]
+    x, P = xe[:NX], xe[NX:NX + NX * NX]
+    count = xe[NX + NX * NX]
+    nis_prev = xe[NX + NX * NX + 1:]
+    for _ in range(steps):
+        x, P = pred(x, P, up, q, p, ts / steps)
+    meas = {"encoder": y[6:8], "gyro": y[8], "accel": y[9:11], "pose": y[0:3]}
+    nis = []
+    for i, s in enumerate(SENSORS):
+        if s not in tn.sensors:
+            nis.append(nis_prev[i] * 0)
+            continue
+        xu, Pu, _e, ni = upd[s](x, P, meas[s], r[s], up, p)
+        if s == "pose":
+            take = count < 0.5
+            x, P = ca.if_else(take, xu, x), ca.if_else(take, Pu, P)
+            ni = ca.if_else(take, ni, nis_prev[i])  # held: the last frame's NIS
+        else:
+            x, P = xu, Pu
+        nis.append(ni)
+    count_next = ca.if_else(count + 1 >= nm - 0.5, 0, count + 1)
+    fn = ca.Function("estimator", [y, xe, up, pe], [x[:8], ca.vertcat(x, P, count_next, *nis)],
+                     ["y", "xe", "u_prev", "p_est"], ["xhat", "xe_next"])
+    x0 = np.asarray(x_start, float)[:8]
+    state0 = np.concatenate([x0, [tn.mu0, 0.0], tn.p0(), [0.0], np.zeros(len(SENSORS))])
+    pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(), [float(n_mocap)]])
+    labels = (*(f"ekf_{s}" for s in STATE_LABELS),
+              *(f"ekf_P_{i}_{j}" for j in range(NX) for i in range(NX)), "ekf_count",
+              *(f"ekf_nis_{s}" for s in SENSORS))
+    pu = [f"{a}*{b}" for b in STATE_UNITS for a in STATE_UNITS]
+    units = (*STATE_UNITS, *pu, "1", *("1",) * len(SENSORS))
+    sources = {"x0, y0, phi, eta_dot, v1, v2, th1_dot, th2_dot":
+               f"EKF (emitted estimation_predict / estimation_update_*) on "
+               f"{' + '.join(tn.sensors)}; the law reads only the estimate"}
+    return Block("estimator", fn, pv, state0, labels, units, STATE_LABELS[:8],
+                 STATE_UNITS[:8], sources=sources,
+                 doc=f"EKF on the full slip plant ({', '.join(tn.sensors)})")
+
+
+# --- runs -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EkfTrace:
+    """The filter's record of one run (rows of the loop's result).
+
+    Attributes:
+        t: row times [s]; xhat: estimates (rows, 10); P: covariances (rows, 10, 10);
+        truth: true EKF-state values (rows, 10); nis: per sensor (rows,), NaN where no
+        update; nees: (rows,).
+    """
+
+    t: NDArray[np.float64]
+    xhat: NDArray[np.float64]
+    P: NDArray[np.float64]
+    truth: NDArray[np.float64]
+    nis: dict[str, NDArray[np.float64]]
+    nees: NDArray[np.float64]
+
+
+def trace(res: Any, mu_true: float, gyro_bias: float, block: Any, n_pred: int, ts: float,
+          sensors: Sequence[str]) -> EkfTrace:
+    """Extract the EKF's prior estimate at each row, its covariance, NEES and NIS.
+
+    A row at tick ``k`` holds the filter's posterior of tick ``k - 1``; it is predicted
+    to ``t_k`` with the emitted ``estimation_predict`` and the torques applied during the
+    tick (the actuator state's last two entries), so estimate and truth share a time.
+
+    Raises:
+        EstimatorDivergedError: a covariance that is not positive definite (or not
+            finite), with the first time it happens.
+    """
+    labels = list(res.names["xc"])
+    i0 = labels.index("ekf_x0")
+    xc = np.asarray(res.xc)
+    xpost = xc[:, i0:i0 + NX]
+    Ppost = xc[:, i0 + NX:i0 + NX + NX * NX]
+    ia = labels.index("tau_a1")
+    tau = xc[:, ia:ia + 2]
+    pred = gen.load("estimation_predict").map(len(xc))
+    npe = gen.load("estimation_predict").numel_in("p")
+    p, q = block.params[:npe], block.params[npe:npe + NX]
+    xp, Pp = xpost.T, Ppost.T
+    for _ in range(n_pred):
+        xp, Pp = pred(xp, Pp, tau.T, q, p, ts / n_pred)
+    xhat = np.asarray(xp).T.copy()
+    xhat[0] = xpost[0]
+    Pf = np.asarray(Pp).T.copy()
+    Pf[0] = Ppost[0]
+    P = Pf.reshape(-1, NX, NX, order="C").transpose(0, 2, 1)
+    nis_all = xc[:, i0 + NX + NX * NX + 1:i0 + NX + NX * NX + 1 + len(SENSORS)]
+    x = np.asarray(res.x)
+    truth = np.column_stack([x[:, :8], np.full(len(x), mu_true), np.full(len(x), gyro_bias)])
+    t = np.asarray(res.t)
+    nees = np.full(len(t), np.nan)
+    for k in range(len(t)):
+        try:
+            L = np.linalg.cholesky(P[k])
+        except np.linalg.LinAlgError:
+            raise EstimatorDivergedError(f"EKF covariance not positive definite at t = "
+                                         f"{t[k]:.4g} s", t=float(t[k]), state=xhat[k]) from None
+        e = np.linalg.solve(L, xhat[k] - truth[k])
+        nees[k] = float(e @ e)
+    if not np.all(np.isfinite(nees)):
+        k = int(np.argmax(~np.isfinite(nees)))
+        raise EstimatorDivergedError(f"EKF estimate not finite at t = {t[k]:.4g} s",
+                                     t=float(t[k]), state=xhat[k])
+    nis = {s: np.where(nis_all[:, i] > 0, nis_all[:, i], np.nan) for i, s in enumerate(SENSORS)}
+    nis = {s: v if s in sensors else v * np.nan for s, v in nis.items()}
+    return EkfTrace(t, xhat, P, truth, nis, nees)
+
+
+def check_innovations(tr: EkfTrace, bound: float) -> None:
+    """Raise :class:`EstimatorDivergedError` at the first NIS beyond ``bound``."""
+    for s, v in tr.nis.items():
+        over = np.nonzero(np.nan_to_num(v, nan=0.0) > bound)[0]
+        if over.size:
+            k = int(over[0])
+            raise EstimatorDivergedError(f"EKF {s} innovation beyond its bound (NIS "
+                                         f"{v[k]:.3g} > {bound:g}) at t = {tr.t[k]:.4g} s",
+                                         t=float(tr.t[k]), state=tr.xhat[k])
+
+
+# --- chi-square bands without scipy -----------------------------------------------------------
+
+
+def _norm_ppf(p: float) -> float:
+    """Standard-normal quantile by bisection on ``erf`` (math only; |error| < 1e-12)."""
+    lo, hi = -40.0, 40.0
+    for _ in range(200):
+        mid = (lo + hi) / 2
+        if 0.5 * (1 + math.erf(mid / math.sqrt(2))) < p:
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2
+
+
+def chi2_ppf(p: float, dof: float) -> float:
+    """Chi-square quantile by the Wilson-Hilferty approximation.
+
+    ``chi2_p(k) ~ k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3``; relative error < 1e-3 for
+    ``k >= 10`` at the 2.5 / 97.5 % points (better as ``k`` grows).
+    """
+    if dof <= 0 or not 0 < p < 1:
+        raise InvalidParameterError(f"chi2_ppf(p={p}, dof={dof}): need 0 < p < 1, dof > 0")
+    z = _norm_ppf(p)
+    a = 2.0 / (9.0 * dof)
+    return dof * (1 - a + z * math.sqrt(a)) ** 3
+
+
+def band(dof: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """95 % band of the average of ``n`` independent chi-square(dof) values."""
+    lo, hi = (1 - level) / 2, (1 + level) / 2
+    return chi2_ppf(lo, dof * n) / n, chi2_ppf(hi, dof * n) / n
+
+
+def consistency(traces: Sequence[EkfTrace], t_from: float = 0.0) -> dict[str, Any]:
+    """NEES and NIS statistics of a Monte Carlo set (rows with ``t >= t_from``).
+
+    ANEES(t) is the run-average NEES; its time average is compared with the band of the
+    mean of ``runs x rows`` chi-square(10) values, and the fraction of rows whose
+    ANEES(t) lies in the band of ``runs`` values is reported as well. NIS likewise per
+    sensor (only rows where the sensor updated).
+    """
+    n = len(traces)
+    sel = traces[0].t >= t_from
+    nees = np.array([tr.nees[sel] for tr in traces])
+    anees = nees.mean(axis=0)
+    lo_t, hi_t = band(NX, n)
+    lo, hi = band(NX, n * int(sel.sum()))
+    out: dict[str, Any] = {
+        "runs": n, "state_dim": NX, "t_from_s": t_from,
+        "nees_time_avg": float(anees.mean()), "nees_band_time_avg": [lo, hi],
+        "nees_inside_band": bool(lo <= anees.mean() <= hi),
+        "nees_fraction_rows_in_band": float(np.mean((anees >= lo_t) & (anees <= hi_t))),
+        "nees_band_per_row": [lo_t, hi_t], "chi2_method": "Wilson-Hilferty",
+        "nis": {},
+    }
+    for s in SENSORS:
+        v = np.array([tr.nis[s][sel] for tr in traces])
+        ok = np.isfinite(v)
+        if not ok.any():
+            continue
+        dof = {"encoder": 2, "gyro": 1, "accel": 2, "pose": 3}[s]
+        m = int(ok.sum())
+        blo, bhi = band(dof, m)
+        avg = float(v[ok].mean())
+        out["nis"][s] = {"dof": dof, "time_avg": avg, "band": [blo, bhi],
+                         "inside_band": bool(blo <= avg <= bhi), "samples": m}
+    return out
+
+
+def rms_errors(traces: Sequence[EkfTrace], forces: Sequence[NDArray[np.float64]] | None = None,
+               forces_hat: Sequence[NDArray[np.float64]] | None = None) -> dict[str, float]:
+    """RMS estimation errors over all runs and rows: ``v1, v2, eta_dot, mu`` (+ slip, F3)."""
+    err = np.concatenate([tr.xhat - tr.truth for tr in traces])
+    out = {k: float(np.sqrt(np.mean(err[:, STATE_LABELS.index(k)] ** 2)))
+           for k in ("eta_dot", "v1", "v2", "mu_e")}
+    if forces is not None and forces_hat is not None:
+        f, fh = np.concatenate(list(forces)), np.concatenate(list(forces_hat))
+        for j, k in enumerate(("F3", "sr1", "sr2", "sa")):
+            out[k] = float(np.sqrt(np.mean((f[:, j] - fh[:, j]) ** 2)))
+    return out
+
+
+def slip_of(p_model: Mapping[str, float], mu_n: float, states: NDArray[np.float64],
+            mu: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``[F3, sr1, sr2, sa]`` at each row from the emitted full-plant forces (friction ``mu``)."""
+    f = gen.load("model_full_forces")
+    labels = gen.describe("model_full_forces").input("p").labels
+    out = np.zeros((len(states), 4))
+    for k in range(len(states)):
+        pm = dict(p_model)
+        pm["K1x"] = p_model["K1x"] * mu[k] / mu_n
+        pm["K1y"] = p_model["K1y"] * mu[k] / mu_n
+        v = np.asarray(f(states[k, :8], [pm[lab] for lab in labels])).ravel()
+        out[k] = [v[2], v[3], v[4], v[5]]
+    return out
+
+
+def tuning_dict(t: EstimatorTuning) -> dict[str, Any]:
+    """JSON-able tuning (for ``metrics.json``)."""
+    d = asdict(t)
+    d["sensors"] = list(t.sensors)
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+
+def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, estimator: str = "ekf",
+                  tuning: EstimatorTuning | None = None, robot_cfg: Any = None,
+                  seed: int | None = None, controller: str = "esc") -> tuple[Any, Any]:
+    """Robot-world turning with the EKF (or the pass-through ``truth``) in the loop.
+
+    Returns:
+        ``(TurnRun, EkfTrace | None)``; the run's metrics gain ``estimator``.
+    """
+    from dataclasses import replace
+
+    from slipwmr import turning as T
+    from slipwmr.world import run as W
+
+    _check_estimator(estimator)
+    cfg = robot_cfg or W.RobotTurning()
+    if seed is not None:
+        cfg = replace(cfg, world=replace(cfg.world, sensors=replace(cfg.world.sensors,
+                                                                    seed=int(seed))))
+    if estimator == "truth":
+        run_ = W.simulate_turn(mu, speed, robot_cfg=cfg, controller=controller)
+        run_.metrics["estimator"] = "truth"
+        return run_, None
+    tn = tuning or EstimatorTuning()
+    w = cfg.world
+    sim = cfg.sim or T.TurningSim()
+    cm = w.controller_model.given()
+    tyre = T.TyreParams(mu=mu)
+    ctl_tyre = replace(tyre, mu=cm.get("mu", tn.mu0), eps_v=cm.get("eps_v", tyre.eps_v))
+    ctl_robot = replace(cfg.robot, **{k: cm[k] for k in ("m", "I", "I_w", "b", "d", "r")
+                                      if k in cm})
+    _, n_m = w.check(cfg.robot, W.TURNING_RATE_HZ)
+    w0 = speed / cfg.robot.r
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, speed, speed, w0, w0, 0.0, 0.0])
+    blk = ekf_block(w, ctl_tyre.p_full(ctl_robot), ctl_tyre.mu, n_m, x0, int(sim.substeps), tn)
+    run_ = W.simulate_turn(mu, speed, robot_cfg=cfg, controller=controller,
+                           swap={"estimator": blk})
+    tr = trace(run_.result, mu, w.sensors.gyro_bias, blk, int(tn.n_pred or sim.substeps),
+               w.actuators.ts, tn.sensors)
+    check_innovations(tr, tn.nis_bound)
+    run_.metrics["estimator"] = {"kind": "ekf", "tuning": tuning_dict(tn)}
+    return run_, tr
+
+
+def simulate_regulation(law: str = "corrected", start: Any = None, *, estimator: str = "ekf",
+                        tuning: EstimatorTuning | None = None, robot_cfg: Any = None,
+                        seed: int | None = None) -> tuple[Any, Any]:
+    """Robot-world regulation with the EKF (or ``truth``: F's pass-through) in the loop.
+
+    Returns:
+        ``(RegulationRun, EkfTrace | None)``.
+    """
+    from dataclasses import replace
+
+    from slipwmr import regulation as R
+    from slipwmr.world import run as W
+    from slipwmr.world import scenarios as sc
+    from slipwmr.world.params import World
+
+    _check_estimator(estimator)
+    cfg = (robot_cfg or W.RobotRegulation()).resolved()
+    if seed is not None:
+        cfg = replace(cfg, world=replace(cfg.world, sensors=replace(cfg.world.sensors,
+                                                                    seed=int(seed))))
+    if estimator == "truth":
+        run_ = W.simulate_regulation(law, start, robot_cfg=cfg)
+        run_.metrics["estimator"] = "truth"
+        return run_, None
+    tn = tuning or EstimatorTuning()
+    start = start or R.Start()
+    w = cfg.world
+    p_full = cfg.tyre.p_full(cfg.robot)
+    _, n_m = w.check(cfg.robot, W.REGULATION_RATE_HZ)
+    slopes = sc.controller_model(World(), cfg.robot, p_full, cfg.tyre.eps_v)
+    rate = sc.stiff_rate(p_full, (slopes["alpha"], slopes["beta"]))
+    sub = sc.substeps_for(rate, w.actuators.ts, cfg.substep_factor)
+    xs = start.state()
+    x0 = np.array([*xs, 0.0, 0.0, 0.0, 0.0])
+    # the filter's model: the plant tyre's shape at the prior friction (mu is a state)
+    p_model = replace(cfg.tyre, mu=tn.mu0).p_full(cfg.robot)
+    blk = ekf_block(w, p_model, tn.mu0, n_m, x0, sub, tn)
+    run_ = W.simulate_regulation(law, start, robot_cfg=cfg, swap={"estimator": blk})
+    tr = trace(run_.result, cfg.tyre.mu, w.sensors.gyro_bias, blk, int(tn.n_pred or sub),
+               w.actuators.ts, tn.sensors)
+    check_innovations(tr, tn.nis_bound)
+    run_.metrics["estimator"] = {"kind": "ekf", "tuning": tuning_dict(tn)}
+    return run_, tr
+
+
+def _check_estimator(estimator: str) -> None:
+    if estimator not in ESTIMATORS:
+        raise InvalidParameterError(f"estimator = {estimator!r}: one of {list(ESTIMATORS)}")
