@@ -345,8 +345,9 @@ def _norm_ppf(p: float) -> float:
 def chi2_ppf(p: float, dof: float) -> float:
     """Chi-square quantile by the Wilson-Hilferty approximation.
 
-    ``chi2_p(k) ~ k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3``; relative error < 1e-3 for
-    ``k >= 10`` at the 2.5 / 97.5 % points (better as ``k`` grows).
+    ``chi2_p(k) ~ k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3``; measured against tables at the
+    2.5 / 97.5 % points: relative error 0.75 % at ``k = 10``, < 0.1 % for ``k >= 100``
+    (the bands here use ``k`` = runs x state dimension >= 500).
     """
     if dof <= 0 or not 0 < p < 1:
         raise InvalidParameterError(f"chi2_ppf(p={p}, dof={dof}): need 0 < p < 1, dof > 0")

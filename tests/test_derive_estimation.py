@@ -1,0 +1,208 @@
+"""The EKF's derivation (derive/estimation.py) and its emitted step (generated/).
+
+Each emitted piece is checked against an independent Python-side computation at seeded
+random points: the process model against the full plant, the accelerometer model against
+F's IMU, and the composed predict / Joseph updates against a numpy loop that chains the
+RK4 Jacobian by hand from the process model's own Jacobian (1e-12).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from derive import estimation as DE
+from derive import model
+from derive import symbols as S
+from slipwmr import estimation as E
+from slipwmr import generated as gen
+from slipwmr.errors import InvalidParameterError
+
+ROOT = Path(__file__).resolve().parent.parent
+RNG = np.random.default_rng(1515)
+
+
+def _point(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A plausible EKF state, torques and parameters (Sec. 4.1 robot, MF tyre)."""
+    x = np.array([*rng.uniform(-1, 1, 3), rng.uniform(-0.2, 0.2), *rng.uniform(0.5, 2.5, 2),
+                  *rng.uniform(5, 25, 2), rng.uniform(0.2, 0.9), rng.uniform(-1e-2, 1e-2)])
+    u = rng.uniform(-2, 2, 2)
+    vals = {"m": 10.0, "I": 0.5, "I_w": 0.01, "b": 0.2, "d": 0.05, "r": 0.1,
+            "K1x": 24.5, "K2x": 1.65, "K3x": 12.0, "K4x": -0.5, "K1y": 49.0, "K2y": 1.3,
+            "K3y": 10.0, "K4y": -1.0, "eps_v": 0.05, "mu_n": 0.5, "mx": 0.05, "my": -0.02}
+    p = np.array([vals[s.name] for s in DE.P_EKF])
+    return x, u, p
+
+
+def test_process_model_is_the_full_plant_at_the_nominal_friction() -> None:
+    f, full = gen.load("estimation_process"), gen.load("model_full_rhs")
+    for _ in range(10):
+        x, u, p = _point(RNG)
+        x[8] = p[len(S.P_FULL)]  # mu_e = mu_n: K1 unscaled
+        got = np.asarray(f(x, u, p)).ravel()
+        want = np.asarray(full(x[:8], u, p[:len(S.P_FULL)])).ravel()
+        np.testing.assert_allclose(got[:8], want, rtol=1e-13, atol=1e-12)
+        assert np.all(got[8:] == 0.0)  # random walks: zero drift
+
+
+def test_friction_state_scales_the_peak_factors_symbolically_and_numerically() -> None:
+    rhs = DE.process_rhs()
+    scaled = model.full_plant_rhs().xreplace({S.K1x: S.K1x * 2, S.K1y: S.K1y * 2})
+    diff = (rhs[:8, 0] - scaled).xreplace({DE.mu_e: 2 * DE.mu_n})
+    pt = {s: 0.3 + 0.1 * i for i, s in enumerate(sorted(diff.free_symbols, key=str))}
+    assert max(abs(float(e.evalf(subs=pt))) for e in diff) < 1e-12
+    f = gen.load("estimation_process")
+    x, u, p = _point(RNG)
+    x2 = x.copy()
+    x2[8] = 2 * x[8]
+    p2 = p.copy()
+    i1x, i1y = (S.P_FULL.index(k) for k in (S.K1x, S.K1y))
+    p2[i1x] *= 2
+    p2[i1y] *= 2
+    a, b = (np.asarray(f(xx, u, pp)).ravel() for xx, pp in ((x2, p), (x, p2)))
+    np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-12)
+
+
+def test_accelerometer_model_is_the_robot_imu_without_noise_and_bias() -> None:
+    h, imu = gen.load("estimation_h_accel"), gen.load("robot_imu")
+    for _ in range(8):
+        x, u, p = _point(RNG)
+        x[8] = p[len(S.P_FULL)]
+        pf = p[:len(S.P_FULL)]
+        p_imu = [p[-2], p[-1], 0.0, 0.0, 0.0, 0.0, 0.0]
+        want = np.asarray(imu(x[:8], u, pf, p_imu, np.zeros(3))).ravel()
+        got = np.asarray(h(x, u, p)).ravel()
+        np.testing.assert_allclose(got, want[1:3], rtol=1e-13, atol=1e-12)
+        g = np.asarray(gen.load("estimation_h_gyro")(x, u, p)).ravel()
+        assert abs(g[0] - ((x[4] - x[5]) / (2 * 0.2) + x[9])) < 1e-13
+
+
+def _python_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, q: np.ndarray, p: np.ndarray,
+                    dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """RK4 and its Jacobian chained by hand from the process model's Jacobian."""
+    f = gen.load("estimation_process")
+    jac = f.jacobian()  # d xdot / d(x, u, p)
+
+    def fa(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v = np.asarray(f(z, u, p)).ravel()
+        J = np.asarray(jac(z, u, p, v)[0])
+        return v, J
+
+    n = len(x)
+    eye = np.eye(n)
+    k1, A1 = fa(x)
+    k2, A2 = fa(x + dt / 2 * k1)
+    D2 = A2 @ (eye + dt / 2 * A1)
+    k3, A3 = fa(x + dt / 2 * k2)
+    D3 = A3 @ (eye + dt / 2 * D2)
+    k4, A4 = fa(x + dt * k3)
+    D4 = A4 @ (eye + dt * D3)
+    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    F = eye + dt / 6 * (A1 + 2 * D2 + 2 * D3 + D4)
+    Pn = F @ P @ F.T + np.diag(q) * dt
+    return xn, (Pn + Pn.T) / 2
+
+
+def _random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
+    a = rng.normal(size=(n, n)) * 0.05
+    return a @ a.T + np.diag(rng.uniform(1e-4, 1e-2, n))
+
+
+def test_emitted_predict_matches_the_python_loop_to_1e_12() -> None:
+    pred = gen.load("estimation_predict")
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        x, u, p = _point(rng)
+        P = _random_spd(rng, DE.NX)
+        q = rng.uniform(0, 1e-2, DE.NX)
+        xe, Pe = pred(x, P.ravel(order="F"), u, q, p, 1e-3)
+        xw, Pw = _python_predict(x, P, u, q, p, 1e-3)
+        np.testing.assert_allclose(np.asarray(xe).ravel(), xw, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(Pe).reshape(DE.NX, DE.NX, order="F"), Pw,
+                                   rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("sensor", ["encoder", "gyro", "accel", "pose"])
+def test_emitted_joseph_update_matches_the_python_loop(sensor: str) -> None:
+    upd, h = gen.load(f"estimation_update_{sensor}"), gen.load(f"estimation_h_{sensor}")
+    rng = np.random.default_rng(sum(map(ord, sensor)))
+    jac = h.jacobian()
+    for _ in range(5):
+        x, u, p = _point(rng)
+        P = _random_spd(rng, DE.NX)
+        hx = np.asarray(h(x, u, p)).ravel()
+        ny = hx.size
+        r = rng.uniform(1e-4, 1e-2, ny)
+        y = hx + rng.normal(size=ny) * np.sqrt(r)
+        H = np.asarray(jac(x, u, p, hx)[0]).reshape(ny, DE.NX)
+        Sm = H @ P @ H.T + np.diag(r)
+        K = np.linalg.solve(Sm, H @ P).T
+        e = y - hx
+        A = np.eye(DE.NX) - K @ H
+        Pw = A @ P @ A.T + K @ np.diag(r) @ K.T
+        xu, Pu, inn, nis = upd(x, P.ravel(order="F"), y, r, u, p)
+        Pu = np.asarray(Pu).reshape(DE.NX, DE.NX, order="F")
+        np.testing.assert_allclose(np.asarray(xu).ravel(), x + K @ e, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(Pu, (Pw + Pw.T) / 2, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(inn).ravel(), e, atol=1e-13)
+        assert abs(float(nis) - e @ np.linalg.solve(Sm, e)) < 1e-10
+        assert np.all(np.linalg.eigvalsh(Pu) > 0)  # Joseph form keeps P positive definite
+        assert np.trace(Pu) < np.trace(P)
+
+
+def test_filter_step_is_in_the_c_bundle() -> None:
+    header = (ROOT / "generated" / "c" / "slipwmr_generated.h").read_text()
+    for name in ("estimation_predict", *(f"estimation_update_{s}" for s in E.SENSORS)):
+        assert f"int {name}(" in header, name
+    # (the whole bundle compiles with -std=c99 -Wall -Wextra -Werror: tests/test_c_bundle.py)
+
+
+def test_manifest_records_the_composition() -> None:
+    entry = gen.manifest()["functions"]["estimation_predict"]
+    assert entry["composed_from"] == ["estimation_process"]
+    assert entry["inputs"][1]["shape"] == [DE.NX * DE.NX, 1]
+
+
+def test_wilson_hilferty_quantiles_against_tables() -> None:
+    # chi-square table values (Abramowitz & Stegun, Table 26.8)
+    for p, k, want in ((0.975, 10, 20.4832), (0.025, 10, 3.24697), (0.975, 100, 129.561),
+                       (0.025, 100, 74.2219), (0.95, 30, 43.7730)):
+        assert abs(E.chi2_ppf(p, k) / want - 1) < (1e-2 if k < 30 else 2e-3), (p, k)
+    lo, hi = E.band(10, 50)
+    # chi2(500) table quantiles 439.936 and 563.852, over 50 runs
+    assert lo == pytest.approx(439.936 / 50, rel=1e-3) and hi == pytest.approx(563.852 / 50, rel=1e-3)
+    with pytest.raises(InvalidParameterError):
+        E.chi2_ppf(1.2, 3)
+
+
+def test_tuning_defaults_come_from_the_sensor_models() -> None:
+    from slipwmr.world.params import Sensors
+
+    s = Sensors()
+    r = E.EstimatorTuning().r(s, 1e-3)
+    step = 2 * math.pi / s.encoder_cpr
+    assert r["encoder"][0] == pytest.approx(2 * step**2 / 12 / 1e-6)
+    assert r["gyro"][0] == pytest.approx(s.gyro_noise**2)
+    assert r["accel"][0] == pytest.approx(s.acc_noise**2 + s.acc_bias**2)
+    assert r["pose"][2] == pytest.approx(s.mocap_heading_noise**2)
+
+
+@pytest.mark.parametrize(("key", "value", "word"), [
+    ("q_mu", -1e-3, "q_mu"), ("r_gyro", -1.0, "r_gyro"), ("p0_vel", 0.0, "p0_vel"),
+    ("mu0_std", -0.1, "mu0_std"), ("sensors", ("lidar",), "sensors"),
+    ("nis_bound", 0.0, "nis_bound"), ("q_vel", float("inf"), "q_vel")])
+def test_bad_tuning_is_refused_naming_it(key: str, value: object, word: str) -> None:
+    with pytest.raises(InvalidParameterError, match=word):
+        E.tuning_from_dict({key: value})
+    with pytest.raises(InvalidParameterError, match="unknown keys"):
+        E.tuning_from_dict({"q_typo": 1.0})
+
+
+def test_zero_measurement_variance_is_not_positive_definite() -> None:
+    from slipwmr.world.params import Sensors
+
+    with pytest.raises(InvalidParameterError, match="r_gyro.*positive definite"):
+        E.EstimatorTuning(r_gyro=0.0).r(Sensors(), 1e-3)
