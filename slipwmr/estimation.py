@@ -70,11 +70,11 @@ class EstimatorTuning:
     """
 
     sensors: tuple[str, ...] = ("encoder", "gyro", "pose")
-    q_pose: float = 1e-8
-    q_vel: float = 1e-3
-    q_wheel: float = 1e-1
-    q_mu: float = 1e-3
-    q_bias: float = 1e-9
+    q_pose: float = 1e-9
+    q_vel: float = 1e-5
+    q_wheel: float = 10.0
+    q_mu: float = 1e-4
+    q_bias: float = 1e-12
     r_encoder: float = math.nan
     r_gyro: float = math.nan
     r_accel: float = math.nan
@@ -262,6 +262,8 @@ class EkfTrace:
     truth: NDArray[np.float64]
     nis: dict[str, NDArray[np.float64]]
     nees: NDArray[np.float64]
+    tau: NDArray[np.float64] | None = None
+    p: NDArray[np.float64] | None = None
 
 
 def trace(res: Any, mu_true: float, gyro_bias: float, block: Any, n_pred: int, ts: float,
@@ -313,7 +315,7 @@ def trace(res: Any, mu_true: float, gyro_bias: float, block: Any, n_pred: int, t
                                      t=float(t[k]), state=xhat[k])
     nis = {s: np.where(nis_all[:, i] > 0, nis_all[:, i], np.nan) for i, s in enumerate(SENSORS)}
     nis = {s: v if s in sensors else v * np.nan for s, v in nis.items()}
-    return EkfTrace(t, xhat, P, truth, nis, nees)
+    return EkfTrace(t, xhat, P, truth, nis, nees, tau, np.asarray(p, float))
 
 
 def check_innovations(tr: EkfTrace, bound: float) -> None:
@@ -524,3 +526,82 @@ def simulate_regulation(law: str = "corrected", start: Any = None, *, estimator:
 def _check_estimator(estimator: str) -> None:
     if estimator not in ESTIMATORS:
         raise InvalidParameterError(f"estimator = {estimator!r}: one of {list(ESTIMATORS)}")
+
+
+# --- observability ----------------------------------------------------------------------------
+
+
+def _rk4_jacobian(x: NDArray[np.float64], u: NDArray[np.float64], p: NDArray[np.float64],
+                  dt: float, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """State after ``n`` RK4 steps of ``estimation_process`` and its Jacobian.
+
+    The Jacobian is chained from CasADi's algorithmic Jacobian of the emitted process model
+    (no finite differences); the same chain the emitted ``estimation_predict`` builds.
+    """
+    f = gen.load("estimation_process")
+    jac = f.jacobian()
+    eye = np.eye(NX)
+    Phi = eye.copy()
+    h = dt / n
+
+    def fa(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        v = np.asarray(f(z, u, p)).ravel()
+        return v, np.asarray(jac(z, u, p, v)[0])
+
+    for _ in range(n):
+        k1, A1 = fa(x)
+        k2, A2 = fa(x + h / 2 * k1)
+        D2 = A2 @ (eye + h / 2 * A1)
+        k3, A3 = fa(x + h / 2 * k2)
+        D3 = A3 @ (eye + h / 2 * D2)
+        k4, A4 = fa(x + h * k3)
+        D4 = A4 @ (eye + h * D3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        Phi = (eye + h / 6 * (A1 + 2 * D2 + 2 * D3 + D4)) @ Phi
+    return x, Phi
+
+
+def observability(tr: EkfTrace, sensors: Sequence[str], t0: float, rows: int = 10,
+                  n_sub: int = 20, tuning: EstimatorTuning | None = None,
+                  sensor_cfg: Any = None, ts: float = 1e-3) -> dict[str, Any]:
+    """Numerical observability of the EKF state along a run, for a sensor set.
+
+    Along the TRUE trajectory from ``t0`` over ``rows`` recorded rows, stack
+    ``O = [R^-1/2 H_k Phi_k]`` (``Phi_k`` the transition from ``t0``, ``H_k`` the emitted
+    measurement models' algorithmic Jacobians; the pose is used at every row), scale the
+    columns by the prior stds, and report its singular values, numerical rank
+    (``s > 1e-6 s_max``) and, per state, the ratio posterior/prior std of the information
+    ``O'O + I`` (near 1: the window tells nothing about that state).
+    """
+    from slipwmr.world.params import Sensors
+
+    tn = tuning or EstimatorTuning()
+    r = tn.r(sensor_cfg or Sensors(), ts)
+    hs = {s: gen.load(f"estimation_h_{s}") for s in sensors}
+    jac = {s: f.jacobian() for s, f in hs.items()}
+    k0 = int(np.searchsorted(tr.t, t0))
+    if tr.tau is None or tr.p is None or k0 + rows >= len(tr.t):
+        raise InvalidParameterError(f"observability: window t0 = {t0} s, {rows} rows does not "
+                                    "fit the run")
+    prior = np.sqrt(np.diagonal(tn.p0().reshape(NX, NX)))
+    x = tr.truth[k0].copy()
+    Phi = np.eye(NX)
+    blocks = []
+    for k in range(k0, k0 + rows):
+        u = tr.tau[k + 1]
+        for s in sensors:
+            hv = np.asarray(hs[s](x, u, tr.p)).ravel()
+            H = np.asarray(jac[s](x, u, tr.p, hv)[0]).reshape(hv.size, NX)
+            blocks.append((H / np.sqrt(r[s])[:, None]) @ Phi)
+        dt = float(tr.t[k + 1] - tr.t[k])
+        x, Phik = _rk4_jacobian(x, u, tr.p, dt, n_sub)
+        Phi = Phik @ Phi
+        x = tr.truth[k + 1].copy()  # re-anchor on the true trajectory
+    O = np.vstack(blocks) * prior[None, :]
+    sv = np.linalg.svd(O, compute_uv=False)
+    info = O.T @ O + np.eye(NX)
+    post = np.sqrt(np.diagonal(np.linalg.inv(info)))
+    return {"sensors": list(sensors), "t0_s": float(tr.t[k0]), "rows": rows,
+            "singular_values": [float(v) for v in sv],
+            "rank": int(np.sum(sv > 1e-6 * sv[0])),
+            "posterior_over_prior_std": dict(zip(STATE_LABELS, map(float, post), strict=True))}
