@@ -605,3 +605,148 @@ def observability(tr: EkfTrace, sensors: Sequence[str], t0: float, rows: int = 1
             "singular_values": [float(v) for v in sv],
             "rank": int(np.sum(sv > 1e-6 * sv[0])),
             "posterior_over_prior_std": dict(zip(STATE_LABELS, map(float, post), strict=True))}
+
+
+def derived_quantities(tr: EkfTrace, p_model: Mapping[str, float] | None = None,
+                       mu_n: float | None = None) -> dict[str, dict[str, NDArray[np.float64]]]:
+    """``F3, sr1, sr2, sa`` of the estimate (with 1-sigma by the AD Jacobian) and the truth.
+
+    The estimate's values use the emitted ``model_full_forces`` at the estimated state and
+    friction; sigma is ``sqrt(J P J')`` with ``J`` CasADi's Jacobian of that composition.
+    The truth's values use the plant tyre (the EKF model at the true friction).
+    """
+    if tr.p is None:
+        raise InvalidParameterError("derived_quantities: the trace carries no parameters")
+    forces = gen.load("model_full_forces")
+    npf = forces.numel_in(1)
+    x = ca.SX.sym("x", NX)
+    pe = ca.SX.sym("p", tr.p.size)
+    i1x, i1y = 6, 10  # K1x, K1y in P_FULL order
+    mu_nom = pe[npf]
+    scale = x[8] / mu_nom
+    pf = ca.vertcat(pe[:i1x], pe[i1x] * scale, pe[i1x + 1:i1y], pe[i1y] * scale,
+                    pe[i1y + 1:npf])
+    g = forces(x[:8], pf)[[2, 3, 4, 5]]
+    fn = ca.Function("g", [x, pe], [g, ca.jacobian(g, x)])
+    n = len(tr.t)
+    est, sig, tru = np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 4))
+    for k in range(n):
+        v, J = fn(tr.xhat[k], tr.p)
+        J = np.asarray(J)
+        est[k] = np.asarray(v).ravel()
+        sig[k] = np.sqrt(np.maximum(np.diagonal(J @ tr.P[k] @ J.T), 0))
+        tru[k] = np.asarray(fn(tr.truth[k], tr.p)[0]).ravel()
+    names = ("F3", "sr1", "sr2", "sa")
+    return {nm: {"est": est[:, j], "sigma": sig[:, j], "truth": tru[:, j]}
+            for j, nm in enumerate(names)}
+
+
+def plot_traces(tr: EkfTrace, path: Any, title: str = "") -> Any:
+    """Estimate vs truth with +-2 sigma (eta_dot, slip ratios, slip angle, F3, mu), NEES,
+    and the trajectory (truth vs estimate); written to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dq = derived_quantities(tr)
+    fig, ax = plt.subplots(4, 2, figsize=(11, 12))
+    sd = np.sqrt(np.maximum(np.diagonal(tr.P, axis1=1, axis2=2), 0))
+    panels = [("eta_dot [m/s]", tr.xhat[:, 3], 2 * sd[:, 3], tr.truth[:, 3]),
+              ("mu", tr.xhat[:, 8], 2 * sd[:, 8], tr.truth[:, 8])]
+    for nm, lab in (("sr1", "slip ratio 1"), ("sr2", "slip ratio 2"), ("sa", "slip angle [rad]"),
+                    ("F3", "F3 [N]")):
+        d = dq[nm]
+        panels.append((lab, d["est"], 2 * d["sigma"], d["truth"]))
+    for a, (lab, e, s2, t) in zip(ax.flat[:6], panels, strict=True):
+        a.fill_between(tr.t, e - s2, e + s2, color="C0", alpha=0.25, label="estimate +-2 sigma")
+        a.plot(tr.t, e, "C0", lw=1, label="estimate")
+        a.plot(tr.t, t, "k--", lw=1, label="truth")
+        a.set_ylabel(lab)
+        a.set_xlabel("t [s]")
+        span = float(np.ptp(t)) or 1.0
+        a.set_ylim(float(np.min(t)) - 0.25 * span, float(np.max(t)) + 0.25 * span)
+    ax.flat[0].legend(fontsize=7)
+    lo, hi = band(NX, 1)
+    a = ax.flat[6]
+    a.semilogy(tr.t[1:], tr.nees[1:], lw=0.8)
+    a.axhline(lo, color="r", ls=":")
+    a.axhline(hi, color="r", ls=":", label="95 % chi2(10) band, one run")
+    a.set_ylabel("NEES")
+    a.set_xlabel("t [s]")
+    a.legend(fontsize=7)
+    a = ax.flat[7]
+    a.plot(tr.truth[:, 0], tr.truth[:, 1], "k--", label="truth")
+    a.plot(tr.xhat[:, 0], tr.xhat[:, 1], "C0", lw=1, label="estimate")
+    a.set_aspect("equal", adjustable="datalim")
+    a.set_xlabel("x0 [m]")
+    a.set_ylabel("y0 [m]")
+    a.legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def plot_anees(traces: Sequence[EkfTrace], path: Any, title: str = "") -> Any:
+    """Monte Carlo average NEES over time with its 95 % band (``len(traces)`` runs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    an = np.mean([tr.nees for tr in traces], axis=0)
+    lo, hi = band(NX, len(traces))
+    fig, a = plt.subplots(figsize=(7, 3.5))
+    t = traces[0].t
+    a.semilogy(t[1:], an[1:], lw=0.8, label=f"ANEES, {len(traces)} runs")
+    a.axhline(lo, color="r", ls=":")
+    a.axhline(hi, color="r", ls=":", label="95 % band")
+    a.set_xlabel("t [s]")
+    a.set_ylabel("average NEES")
+    a.legend(fontsize=8)
+    a.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+SENSOR_SETS: dict[str, tuple[str, ...]] = {
+    "encoders+gyro": ("encoder", "gyro"),
+    "+accelerometer": ("encoder", "gyro", "accel"),
+    "+pose": ("encoder", "gyro", "accel", "pose"),
+}
+
+
+def sensor_comparison(mu: float = 0.3, speed: float = 2.0, seeds: Sequence[int] = (0, 1, 2),
+                      tuning: EstimatorTuning | None = None) -> dict[str, Any]:
+    """Turning with each sensor set: RMS estimation errors, NEES and the controller's result.
+
+    Returns:
+        ``{set name: {"rms": ..., "nees_time_avg": ..., "radius_m": [...],
+        "f3_over_peak": [...], "mu_at_2s": [...]}}`` (numbers for the report). A set whose
+        filter diverges is reported with its error message.
+    """
+    from dataclasses import replace
+
+    base = tuning or EstimatorTuning()
+    out: dict[str, Any] = {}
+    for name, ss in SENSOR_SETS.items():
+        tn = replace(base, sensors=ss)
+        trs, rad, f3, mu2 = [], [], [], []
+        try:
+            for s in seeds:
+                run, tr = simulate_turn(mu, speed, seed=int(s), tuning=tn)
+                trs.append(tr)
+                rad.append(run.metrics.get("steady_radius_m"))
+                f3.append(run.metrics.get("f3_steady_over_peak"))
+                mu2.append(float(tr.xhat[int(np.searchsorted(tr.t, 2.0)), 8]))
+        except (EstimatorDivergedError, DivergenceError) as exc:
+            out[name] = {"error": str(exc)}
+            continue
+        out[name] = {"rms": rms_errors(trs),
+                     "nees_time_avg": consistency(trs, 0.05)["nees_time_avg"],
+                     "radius_m": rad, "f3_over_peak": f3, "mu_at_2s": mu2}
+    return out
