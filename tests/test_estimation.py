@@ -1,0 +1,57 @@
+"""The EKF in the robot world's loop (slipwmr/estimation.py): lean closed-loop checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slipwmr import estimation as E
+from slipwmr.errors import InvalidParameterError
+
+
+@pytest.fixture(scope="module")
+def turn() -> tuple[object, E.EkfTrace]:
+    return E.simulate_turn(0.3, 2.0, seed=3)
+
+
+def test_turning_on_the_estimate_identifies_mu_within_10_percent_at_2_s(turn) -> None:
+    run, tr = turn
+    k = int(np.searchsorted(tr.t, 2.0))
+    assert abs(tr.xhat[k, 8] - 0.3) < 0.03  # prior mu0 = 0.5: the filter learnt it
+    assert tr.P[k, 8, 8] < 0.02**2  # and says so: its sigma is informative
+    assert any("EKF" in v for v in run.metrics["sources"].values())  # the law reads it
+    assert run.metrics["estimator"]["kind"] == "ekf"
+
+
+def test_the_filter_state_lives_in_xd_and_stays_consistent(turn) -> None:
+    run, tr = turn
+    names = run.result.names["xc"]
+    assert "ekf_P_9_9" in names and "ekf_mu_e" in names
+    assert np.all(np.isfinite(tr.nees))
+    assert np.all(np.linalg.eigvalsh(tr.P) > 0)
+    c = E.consistency([tr], t_from=0.05)
+    assert 2.0 < c["nees_time_avg"] < 30.0  # one run; the 50-run figure is in the report
+    assert 1.5 < c["nis"]["encoder"]["time_avg"] < 2.5
+    rms = E.rms_errors([tr])
+    assert rms["v1"] < 0.01 and rms["eta_dot"] < 0.01
+
+
+def test_observability_needs_the_pose_for_the_pose(turn) -> None:
+    _, tr = turn
+    without = E.observability(tr, ("encoder", "gyro"), 1.0, rows=5, n_sub=10)
+    with_pose = E.observability(tr, ("encoder", "gyro", "pose"), 1.0, rows=5, n_sub=10)
+    assert without["rank"] == 7 and with_pose["rank"] == 10
+    assert without["posterior_over_prior_std"]["x0"] > 0.99
+    assert with_pose["posterior_over_prior_std"]["x0"] < 0.5
+    assert with_pose["posterior_over_prior_std"]["mu_e"] < 0.1  # tyres excited: mu seen
+
+
+def test_innovation_beyond_its_bound_stops_with_the_time() -> None:
+    with pytest.raises(E.EstimatorDivergedError) as info:
+        E.simulate_turn(0.3, 2.0, seed=3, tuning=E.EstimatorTuning(nis_bound=1e-3))
+    assert info.value.t >= 0.0 and "at t =" in str(info.value)
+
+
+def test_bad_estimator_name_is_refused() -> None:
+    with pytest.raises(InvalidParameterError, match="estimator"):
+        E.simulate_turn(0.3, 2.0, estimator="ukf")
