@@ -474,7 +474,7 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, estimator: str = "ekf"
     tr = trace(run_.result, mu, w.sensors.gyro_bias, blk, int(tn.n_pred or sim.substeps),
                w.actuators.ts, tn.sensors)
     check_innovations(tr, tn.nis_bound)
-    run_.metrics["estimator"] = {"kind": "ekf", "tuning": tuning_dict(tn)}
+    run_.metrics["estimator"] = estimator_metrics(tr, tn)
     return run_, tr
 
 
@@ -519,7 +519,7 @@ def simulate_regulation(law: str = "corrected", start: Any = None, *, estimator:
     tr = trace(run_.result, cfg.tyre.mu, w.sensors.gyro_bias, blk, int(tn.n_pred or sub),
                w.actuators.ts, tn.sensors)
     check_innovations(tr, tn.nis_bound)
-    run_.metrics["estimator"] = {"kind": "ekf", "tuning": tuning_dict(tn)}
+    run_.metrics["estimator"] = estimator_metrics(tr, tn)
     return run_, tr
 
 
@@ -750,3 +750,19 @@ def sensor_comparison(mu: float = 0.3, speed: float = 2.0, seeds: Sequence[int] 
                      "nees_time_avg": consistency(trs, 0.05)["nees_time_avg"],
                      "radius_m": rad, "f3_over_peak": f3, "mu_at_2s": mu2}
     return out
+
+
+def estimator_metrics(tr: EkfTrace, tn: EstimatorTuning) -> dict[str, Any]:
+    """The ``estimator`` entry of ``metrics.json`` for one run (JSON-able).
+
+    Tuning, the run's time-averaged NEES and NIS against their bands (one run), RMS errors of
+    ``v1, v2, eta_dot, mu`` and of ``F3`` and the slip quantities, and the final ``mu``
+    estimate with its standard deviation (so a user sees when it is not informative).
+    """
+    dq = derived_quantities(tr)
+    rms = rms_errors([tr])
+    for k, d in dq.items():
+        rms[k] = float(np.sqrt(np.mean((d["est"] - d["truth"]) ** 2)))
+    return {"kind": "ekf", "tuning": tuning_dict(tn), "consistency": consistency([tr], 0.05),
+            "rms": rms, "mu_final": float(tr.xhat[-1, 8]),
+            "mu_final_std": float(np.sqrt(tr.P[-1, 8, 8]))}

@@ -20,7 +20,11 @@ def test_turning_on_the_estimate_identifies_mu_within_10_percent_at_2_s(turn) ->
     assert abs(tr.xhat[k, 8] - 0.3) < 0.03  # prior mu0 = 0.5: the filter learnt it
     assert tr.P[k, 8, 8] < 0.02**2  # and says so: its sigma is informative
     assert any("EKF" in v for v in run.metrics["sources"].values())  # the law reads it
-    assert run.metrics["estimator"]["kind"] == "ekf"
+    est = run.metrics["estimator"]
+    assert est["kind"] == "ekf" and est["rms"]["F3"] < 5.0 and est["mu_final_std"] < 0.02
+    import json
+
+    json.dumps(est)  # metrics.json gains it whole
 
 
 def test_the_filter_state_lives_in_xd_and_stays_consistent(turn) -> None:
