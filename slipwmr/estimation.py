@@ -598,6 +598,10 @@ def observability(tr: EkfTrace, sensors: Sequence[str], t0: float, rows: int = 1
         Phi = Phik @ Phi
         x = tr.truth[k + 1].copy()  # re-anchor on the true trajectory
     O = np.vstack(blocks) * prior[None, :]
+    if not np.all(np.isfinite(O)):
+        raise InvalidParameterError(f"observability: the transition blew up (RK4 with "
+                                    f"{n_sub} steps per row is unstable on the stiff tyre "
+                                    "here): increase n_sub")
     sv = np.linalg.svd(O, compute_uv=False)
     info = O.T @ O + np.eye(NX)
     post = np.sqrt(np.diagonal(np.linalg.inv(info)))
