@@ -668,8 +668,10 @@ def plot_traces(tr: EkfTrace, path: Any, title: str = "") -> Any:
         a.plot(tr.t, t, "k--", lw=1, label="truth")
         a.set_ylabel(lab)
         a.set_xlabel("t [s]")
-        span = float(np.ptp(t)) or 1.0
-        a.set_ylim(float(np.min(t)) - 0.25 * span, float(np.max(t)) + 0.25 * span)
+        lo_v = min(float(np.min(t)), float(np.percentile(e, 2)))
+        hi_v = max(float(np.max(t)), float(np.percentile(e, 98)))
+        span = (hi_v - lo_v) or max(abs(hi_v), 1e-3)
+        a.set_ylim(lo_v - 0.25 * span, hi_v + 0.25 * span)
     ax.flat[0].legend(fontsize=7)
     lo, hi = band(NX, 1)
     a = ax.flat[6]
