@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -131,7 +132,7 @@ def test_robot_metrics_say_where_everything_came_from(short_run: R.RegulationRun
     assert set(m["settings"]) == {"control", "actuators", "sensors", "controller_model"}
     assert "motion capture" in m["sources"]["x0, y0, phi"]
     assert "TRUE" in m["sources"]["v1, v2"]
-    assert "assumed 0" in m["sources"]["eta_dot"]
+    assert "slow manifold" in m["sources"]["eta_dot"]
     assert "integration_error_estimate" in m
 
 
@@ -158,7 +159,7 @@ def test_mocap_is_held_between_frames() -> None:
 
 def test_encoder_speed_is_quantised() -> None:
     run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, t_final=0.5))
-    step = 2 * math.pi / 4096 / 1e-3
+    step = 2 * math.pi / 2**20 / 1e-3
     w = run_.result["w_hat1"]
     assert np.allclose(w / step, np.round(w / step), atol=1e-6)
 
@@ -177,11 +178,11 @@ def test_swapping_a_block_changes_only_that_block() -> None:
 
 
 def test_servo_drive_saturates_the_torque() -> None:
-    w = World(actuators=Actuators(drive="servo", tau_max=0.05))
+    w = World(actuators=Actuators(drive="servo", tau_max=1e-3, motor_lag_s=0.0))
     run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, world=w))
     tau = run_.result.u
-    assert np.max(np.abs(tau)) <= 0.05 + 1e-12
-    assert np.max(np.abs(tau)) == pytest.approx(0.05)
+    assert np.max(np.abs(tau)) <= 1e-3 + 1e-15
+    assert np.max(np.abs(tau)) == pytest.approx(1e-3)
 
 
 def test_step_halving_estimate_is_reported_and_small() -> None:
@@ -212,3 +213,72 @@ def test_sec41_start_with_the_plant_20_percent_heavier() -> None:
     m = W.simulate_regulation("corrected", robot_cfg=cfg).metrics
     assert m["controller_model_used"]["m"] == 17.0
     assert m["final_position_error_m"] <= 0.02 and m["final_heading_error_rad"] <= 0.02
+
+
+# --- CLI ------------------------------------------------------------------------------------------
+
+
+def test_cli_robot_regulate_writes_the_world_fields(tmp_path: Path) -> None:
+    import argparse
+    import json
+
+    from slipwmr.world import cli
+
+    toml = tmp_path / "p.toml"
+    toml.write_text("[control]\nrate_hz = 50.0\n[sensors]\nseed = 3\n[sim]\nt_final = 1.0\n")
+    args = argparse.Namespace(params=toml, t_final=None, law="corrected", x0=-2.0, y0=-1.0,
+                              phi0=math.pi / 2, out=tmp_path / "out")
+    assert cli.regulate(args) == 0
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert m["world"] == "robot" and m["control_rate_hz"] == 50.0
+    assert m["settings"]["sensors"]["seed"] == 3
+    assert m["integration_error_estimate"]["final_position_diff_m"] < 1e-3
+    assert (tmp_path / "out" / "trajectory.csv").exists()
+
+
+def test_cli_bad_toml_writes_nothing(tmp_path: Path) -> None:
+    import argparse
+
+    from slipwmr.world import cli
+
+    toml = tmp_path / "p.toml"
+    toml.write_text("[actuators]\ntau_max = 0.0\n")
+    args = argparse.Namespace(params=toml, t_final=1.0, law="corrected", x0=-2.0, y0=-1.0,
+                              phi0=1.0, out=tmp_path / "out")
+    with pytest.raises(InvalidParameterError, match="actuators.tau_max"):
+        cli.regulate(args)
+    assert not (tmp_path / "out").exists()
+    toml.write_text("[sensors]\ngyro_noise = -1.0\n")
+    with pytest.raises(InvalidParameterError, match="sensors.gyro_noise"):
+        cli.regulate(args)
+    toml.write_text("[control]\nrate_hz = 0.0\n[warp]\nx = 1\n")
+    with pytest.raises(InvalidParameterError, match="unknown section"):
+        cli.regulate(args)
+
+
+@pytest.mark.slow
+def test_turning_in_the_robot_world_meets_its_bars() -> None:
+    m = W.simulate_turn(0.5, 2.0, error_estimate=True).metrics
+    assert all(m["bars_robot"].values()), m["bars_robot"]
+    assert m["integration_error_estimate"]["radius_rel_diff"] < 5e-3
+
+
+def test_small_heading_starts_with_the_premanoeuvre() -> None:
+    cfg = W.RobotRegulation(t_final=3.0, record_every=10)
+    res = W.simulate_regulation("corrected", R.Start(1.0, 1.0, 0.1), robot_cfg=cfg).result
+    assert res["premanoeuvre"][0] == 1.0 and res["pre_target"][0] == pytest.approx(math.pi / 2)
+    assert res["phi"][-1] > 0.2  # turning towards +pi/2
+    big = W.simulate_regulation("corrected", robot_cfg=replace(cfg, t_final=0.5)).result
+    assert big["premanoeuvre"][0] == 0.0
+
+
+@pytest.mark.slow
+def test_small_heading_grid_starts_reach_the_goal() -> None:
+    """Four starts of the 100-start grid that failed before the pre-manoeuvre existed."""
+    starts = [R.Start(1.1067446240034737, 1.9169131567582505, 0.24091764497789336),
+              R.Start(-0.9370783882799438, 1.997931714346287, 0.01028842533874208),
+              R.Start(0.8291588715036351, -1.1886958641622436, 0.12697625437383708),
+              R.Start(-0.13463169097499206, -1.2943562344963837, 0.20822896221521692)]
+    for s_ in starts:
+        m = W.simulate_regulation("corrected", s_).metrics
+        assert m["final_position_error_m"] <= 0.02 and m["final_heading_error_rad"] <= 0.02, s_

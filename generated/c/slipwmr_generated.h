@@ -305,6 +305,42 @@ int regulation_control_paper_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define regulation_control_paper_SZ_RES 2
 #define regulation_control_paper_SZ_IW 0
 #define regulation_control_paper_SZ_W 0
+int regulation_control_phased(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int regulation_control_phased_checkout(void);
+void regulation_control_phased_release(int mem);
+void regulation_control_phased_incref(void);
+void regulation_control_phased_decref(void);
+casadi_int regulation_control_phased_n_in(void);
+casadi_int regulation_control_phased_n_out(void);
+casadi_real regulation_control_phased_default_in(casadi_int i);
+const char* regulation_control_phased_name_in(casadi_int i);
+const char* regulation_control_phased_name_out(casadi_int i);
+const casadi_int* regulation_control_phased_sparsity_in(casadi_int i);
+const casadi_int* regulation_control_phased_sparsity_out(casadi_int i);
+int regulation_control_phased_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int regulation_control_phased_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define regulation_control_phased_SZ_ARG 4
+#define regulation_control_phased_SZ_RES 3
+#define regulation_control_phased_SZ_IW 0
+#define regulation_control_phased_SZ_W 0
+int regulation_phase_criteria(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int regulation_phase_criteria_checkout(void);
+void regulation_phase_criteria_release(int mem);
+void regulation_phase_criteria_incref(void);
+void regulation_phase_criteria_decref(void);
+casadi_int regulation_phase_criteria_n_in(void);
+casadi_int regulation_phase_criteria_n_out(void);
+casadi_real regulation_phase_criteria_default_in(casadi_int i);
+const char* regulation_phase_criteria_name_in(casadi_int i);
+const char* regulation_phase_criteria_name_out(casadi_int i);
+const casadi_int* regulation_phase_criteria_sparsity_in(casadi_int i);
+const casadi_int* regulation_phase_criteria_sparsity_out(casadi_int i);
+int regulation_phase_criteria_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int regulation_phase_criteria_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define regulation_phase_criteria_SZ_ARG 3
+#define regulation_phase_criteria_SZ_RES 1
+#define regulation_phase_criteria_SZ_IW 0
+#define regulation_phase_criteria_SZ_W 0
 int regulation_sigma(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int regulation_sigma_checkout(void);
 void regulation_sigma_release(int mem);
@@ -449,6 +485,24 @@ int robot_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define robot_imu_SZ_RES 1
 #define robot_imu_SZ_IW 0
 #define robot_imu_SZ_W 0
+int robot_lateral_qs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_lateral_qs_checkout(void);
+void robot_lateral_qs_release(int mem);
+void robot_lateral_qs_incref(void);
+void robot_lateral_qs_decref(void);
+casadi_int robot_lateral_qs_n_in(void);
+casadi_int robot_lateral_qs_n_out(void);
+casadi_real robot_lateral_qs_default_in(casadi_int i);
+const char* robot_lateral_qs_name_in(casadi_int i);
+const char* robot_lateral_qs_name_out(casadi_int i);
+const casadi_int* robot_lateral_qs_sparsity_in(casadi_int i);
+const casadi_int* robot_lateral_qs_sparsity_out(casadi_int i);
+int robot_lateral_qs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_lateral_qs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_lateral_qs_SZ_ARG 3
+#define robot_lateral_qs_SZ_RES 1
+#define robot_lateral_qs_SZ_IW 0
+#define robot_lateral_qs_SZ_W 0
 int robot_mocap(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int robot_mocap_checkout(void);
 void robot_mocap_release(int mem);
@@ -467,6 +521,42 @@ int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define robot_mocap_SZ_RES 1
 #define robot_mocap_SZ_IW 0
 #define robot_mocap_SZ_W 0
+int robot_observer(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_observer_checkout(void);
+void robot_observer_release(int mem);
+void robot_observer_incref(void);
+void robot_observer_decref(void);
+casadi_int robot_observer_n_in(void);
+casadi_int robot_observer_n_out(void);
+casadi_real robot_observer_default_in(casadi_int i);
+const char* robot_observer_name_in(casadi_int i);
+const char* robot_observer_name_out(casadi_int i);
+const casadi_int* robot_observer_sparsity_in(casadi_int i);
+const casadi_int* robot_observer_sparsity_out(casadi_int i);
+int robot_observer_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_observer_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_observer_SZ_ARG 5
+#define robot_observer_SZ_RES 1
+#define robot_observer_SZ_IW 0
+#define robot_observer_SZ_W 0
+int robot_premanoeuvre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int robot_premanoeuvre_checkout(void);
+void robot_premanoeuvre_release(int mem);
+void robot_premanoeuvre_incref(void);
+void robot_premanoeuvre_decref(void);
+casadi_int robot_premanoeuvre_n_in(void);
+casadi_int robot_premanoeuvre_n_out(void);
+casadi_real robot_premanoeuvre_default_in(casadi_int i);
+const char* robot_premanoeuvre_name_in(casadi_int i);
+const char* robot_premanoeuvre_name_out(casadi_int i);
+const casadi_int* robot_premanoeuvre_sparsity_in(casadi_int i);
+const casadi_int* robot_premanoeuvre_sparsity_out(casadi_int i);
+int robot_premanoeuvre_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int robot_premanoeuvre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define robot_premanoeuvre_SZ_ARG 2
+#define robot_premanoeuvre_SZ_RES 1
+#define robot_premanoeuvre_SZ_IW 0
+#define robot_premanoeuvre_SZ_W 0
 int robot_servo(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int robot_servo_checkout(void);
 void robot_servo_release(int mem);

@@ -22,6 +22,7 @@ T = TypeVar("T")
 MODES: tuple[str, ...] = ("sampled", "continuous")
 WORLDS: tuple[str, ...] = ("ideal", "robot")
 DRIVES: tuple[str, ...] = ("torque", "servo")
+LATERAL: tuple[str, ...] = ("model", "zero", "truth")
 
 
 def _ratio(fast: float, slow: float, what: str) -> int:
@@ -45,10 +46,14 @@ class Control:
             (regulation, torque drive: the law's forces as torques evaluated inside every
             RK4 stage on the TRUE state: no sampling, no sensors, no delay; for comparison
             only, never the default).
-        terminal: regulation only: latch into the terminal phase (``robot_terminal``: the
-            robot brakes) once ``|phi| < terminal_heading`` and the distance is below
-            ``terminal_distance`` (measured). ``0`` disables it.
-        terminal_heading: [rad]; terminal_distance: [m]; terminal_rate: braking rate [1/s].
+        terminal: regulation only: latch into the terminal phase (``robot_terminal``:
+            the robot parks on its own line, critically damped at ``terminal_rate``) once
+            ``|phi| < terminal_heading`` and the distance is below ``terminal_distance``
+            (both measured). ``0`` disables it.
+        terminal_heading: [rad]; terminal_distance: [m]; terminal_rate: [1/s].
+        premanoeuvre_heading: regulation only: a start with ``|phi0|`` below it first turns
+            in place to ``+-pi/2`` (``robot_premanoeuvre``); 0 disables it [rad].
+        premanoeuvre_rate: its turning rate (double pole) [1/s].
     """
 
     rate_hz: float = 0.0
@@ -56,8 +61,10 @@ class Control:
     mode: str = "sampled"
     terminal: int = 1
     terminal_heading: float = 0.01
-    terminal_distance: float = 0.01
-    terminal_rate: float = 1.0
+    terminal_distance: float = 0.05
+    terminal_rate: float = 0.5
+    premanoeuvre_heading: float = 0.5
+    premanoeuvre_rate: float = 1.0
 
     def __post_init__(self) -> None:
         check_finite(self)
@@ -67,7 +74,9 @@ class Control:
                  "must be 0 or 1")
         require(self.mode in MODES, "control.mode", self.mode, f"must be one of {list(MODES)}")
         require(self.terminal in (0, 1), "control.terminal", self.terminal, "must be 0 or 1")
-        for k in ("terminal_heading", "terminal_distance", "terminal_rate"):
+        require(self.premanoeuvre_heading >= 0, "control.premanoeuvre_heading",
+                self.premanoeuvre_heading, "must be >= 0 (0: no pre-manoeuvre)")
+        for k in ("terminal_heading", "terminal_distance", "terminal_rate", "premanoeuvre_rate"):
             require(getattr(self, k) > 0, f"control.{k}", getattr(self, k), "must be > 0")
 
 
@@ -143,7 +152,10 @@ class Sensors:
     """``[sensors]``: encoders, IMU, motion capture, and the truth the law still needs.
 
     Attributes:
-        encoder_cpr: encoder counts per wheel revolution (quadrature edges).
+        encoder_cpr: encoder counts per wheel revolution: 2^20 (a 17-bit absolute encoder
+            on the motor shaft behind an 8:1 gear). Measured: 4096 (a 1024-line quadrature
+            encoder on the wheel) makes the turning observer fail (its speed steps of
+            1.5 rad/s per 1 ms tick); regulation with the torque drive does not use it.
         gyro_bias: gyro bias [rad/s].
         gyro_noise: gyro white noise, std per servo tick [rad/s].
         acc_bias: accelerometer bias, both axes [m/s^2].
@@ -154,10 +166,13 @@ class Sensors:
         mocap_heading_noise: heading noise std [rad].
         velocity_noise: noise std per tick [m/s] added to the TRUE ``v1, v2`` that the
             sigma-process and turning laws need and no sensor measures (until an
-            estimator exists).
+            estimator exists): 1e-4 m/s. Measured: regulation still meets its bar at 1e-3
+            from the Sec. 4.1 start; turning does not (F3 at 0.84 of the peak).
         lateral_source: where the law's lateral slip speed ``eta_dot`` comes from:
-            ``"zero"`` (default: the controller assumes no lateral slip; the true one stays
-            below ~1e-3 m/s on stiff tyres) or ``"truth"`` (TRUE value + ``lateral_noise``).
+            ``"model"`` (default: the slow manifold of the controller's lateral dynamics,
+            ``robot_lateral_qs``; regulation with the torque drive), ``"zero"`` (the
+            controller assumes no lateral slip) or ``"truth"`` (TRUE value +
+            ``lateral_noise``; what the turning law uses unless ``"zero"``).
             Measured: the sigma-process fails from the Sec. 4.1 start with ``"truth"`` and
             3e-4 m/s of noise (its model turns ``eta_dot`` into a lateral force with slope
             ``2 beta / eps_v``, 1.3e4 N/(m/s) here).
@@ -165,7 +180,7 @@ class Sensors:
         seed: seed of ``numpy.random.default_rng`` for every noise sample of a run.
     """
 
-    encoder_cpr: float = 4096.0
+    encoder_cpr: float = 1048576.0
     gyro_bias: float = 1e-3
     gyro_noise: float = 3e-3
     acc_bias: float = 0.02
@@ -175,8 +190,8 @@ class Sensors:
     mocap_rate_hz: float = 100.0
     mocap_pos_noise: float = 5e-4
     mocap_heading_noise: float = 1e-3
-    velocity_noise: float = 1e-3
-    lateral_source: str = "zero"
+    velocity_noise: float = 1e-4
+    lateral_source: str = "model"
     lateral_noise: float = 1e-4
     seed: int = 0
 
@@ -190,8 +205,8 @@ class Sensors:
                   "velocity_noise", "lateral_noise"):
             v = getattr(self, k)
             require(v >= 0, f"sensors.{k}", v, "must be >= 0 (a standard deviation)")
-        require(self.lateral_source in ("zero", "truth"), "sensors.lateral_source",
-                self.lateral_source, "must be 'zero' or 'truth'")
+        require(self.lateral_source in LATERAL, "sensors.lateral_source",
+                self.lateral_source, f"must be one of {list(LATERAL)}")
         require(float(self.seed).is_integer() and self.seed >= 0, "sensors.seed", self.seed,
                  "must be a non-negative integer")
 

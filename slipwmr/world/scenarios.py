@@ -43,11 +43,6 @@ def _vec(name: str, port: str, values: Mapping[str, float]) -> NDArray[np.float6
     return np.array([float(values[k]) for k in labels])
 
 
-def _call(fn: ca.Function, avail: Mapping[str, Any]) -> list[Any]:
-    """Call ``fn`` with the entries of ``avail`` its inputs name; outputs in order."""
-    res = fn.call({k: v for k, v in avail.items() if k in fn.name_in()})
-    return [res[n] for n in fn.name_out()]
-
 
 # --- plant -------------------------------------------------------------------------------
 
@@ -100,7 +95,7 @@ def robot_sensors(world: World, p_full: Mapping[str, float], n_mocap: int,
     take = xs[2] < 0.5
     pose = ca.if_else(take, moc(x[0:3], ca.vertcat(sig_p, sig_h), w[3:6]), xs[3:6])
     count = ca.if_else(xs[2] + 1 >= n_m - 0.5, 0, xs[2] + 1)
-    eta = x[3] if s.lateral_source == "truth" else ca.SX(0)
+    eta = x[3] if s.lateral_source == "truth" else ca.SX(0)  # "model": the law replaces it
     vel = ca.vertcat(eta, x[4:6]) + ca.vertcat(sig_l, sig_v, sig_v) * w[6:9]
     y = ca.vertcat(pose, vel, w_hat, reading)
     fn = ca.Function("sensors", [x, xs, up, w, p], [y, ca.vertcat(q, count, pose)],
@@ -118,9 +113,12 @@ def robot_sensors(world: World, p_full: Mapping[str, float], n_mocap: int,
                        f" {s.mocap_heading_noise:g} rad), held between frames",
         "v1, v2": f"TRUE plant state + white noise {s.velocity_noise:g} m/s per tick (no "
                   "sensor measures the wheel-centre speeds; no estimator yet)",
-        "eta_dot": ("assumed 0 by the controller (no sensor measures it)"
-                    if s.lateral_source == "zero" else
-                    f"TRUE plant state + white noise {s.lateral_noise:g} m/s per tick"),
+        "eta_dot": {"zero": "assumed 0 by the controller (no sensor measures it)",
+                    "model": "the controller model's slow manifold (robot_lateral_qs) at the "
+                             "measured v1, v2 and the last force command (no sensor measures "
+                             "it)",
+                    "truth": f"TRUE plant state + white noise {s.lateral_noise:g} m/s per "
+                             "tick"}[s.lateral_source],
         "th1_dot, th2_dot": f"wheel encoders, {s.encoder_cpr:g} counts/rev, differenced at "
                             f"{a.servo_rate_hz:g} Hz",
         "gyro, acc_x, acc_y": "IMU at the servo tick (recorded; no law reads it until an "
@@ -179,40 +177,74 @@ def regulation_controller(law: str, p_design: Mapping[str, float], gains: Mappin
 
 def regulation_force_controller(law: str, p_design: Mapping[str, float],
                                 gains: Mapping[str, float], n_control: int, delay: int,
-                                terminal: tuple[int, float, float, float]) -> Block:
+                                terminal: tuple[int, float, float, float],
+                                lateral_model: bool = True, t_control: float = 0.01,
+                                pre: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> Block:
     """The law's FORCE commands (``F1_cmd, F2_cmd`` of ``regulation_control_<law>``), sampled.
 
     With ``terminal = (on, heading, distance, rate)`` the block latches into the terminal
     phase (``robot_terminal``) the first sample the measured pose is inside the box and
-    from then on asks for the braking forces. State ``[count, F1, F2, buf1, buf2, latched]``.
+    from then on asks for the braking forces. With ``lateral_model`` the law is fed the
+    lateral slip speed of the slow manifold (``robot_lateral_qs`` at the measured ``v1, v2``
+    and the last force command) instead of the sensors' ``eta_dot``. With
+    ``pre = (active, target, rate)``, ``active = 1`` starts with the pre-manoeuvre
+    (``robot_premanoeuvre``: turn in place to ``target``) until it reports done.
+    State ``[count, F1, F2, buf1, buf2, latched, pre_active, pre_target, clocks...]``.
     """
-    name = f"regulation_control_{law}"
+    name = f"regulation_control_{law}"  # "phased": helper B's phased corrected law
     ctl, term = gen.load(name), gen.load("robot_terminal")
-    npd, ng = ctl.numel_in(1), ctl.numel_in(2)
+    phased = "xc" in ctl.name_in()  # the phased corrected law: its clocks join xk
+    nxc = ctl.numel_in("xc") if phased else 0
+    npd, ng = ctl.numel_in("p"), ctl.numel_in("gains")
     labels = list(gen.describe(name).output("diag").labels)
     i1, i2 = labels.index("F1_cmd"), labels.index("F2_cmd")
-    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 6)
-    p = ca.SX.sym("p_ctl", npd + ng + 5)
+    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 8 + nxc)
+    p = ca.SX.sym("p_ctl", npd + ng + 7)
     pd, g = p[:npd], p[npd:npd + ng]
-    n_c, on, ph_t, p_t, k_t = (p[npd + ng + i] for i in range(5))
-    _, diag = ctl(xhat[:6], pd, g)
-    m = pd[0]
-    tout = term(xhat[:6], ca.vertcat(ph_t, p_t, k_t, m))
+    n_c, on, ph_t, p_t, k_t, t_c, k_pre = (p[npd + ng + i] for i in range(7))
+    x6 = xhat[:6]
+    if lateral_model:
+        eta = gen.load("robot_lateral_qs")(x6, xk[1:3], pd)
+        x6 = ca.vertcat(xhat[0:3], eta, xhat[4:6])
+    clocks = xk[8:8 + nxc]
+    if phased:
+        res = ctl(x=x6, xc=clocks, p=pd, gains=g)
+        diag = res["diag"]
+        clocks_next = ca.if_else(xk[0] < 0.5, clocks + t_c * res["xc_dot"], clocks)
+    else:
+        _, diag = ctl(x6, pd, g)
+        clocks_next = clocks
+    pl = list(gen.describe(name).input("p").labels)
+    m, inertia, b = pd[pl.index("m")], pd[pl.index("I")], pd[pl.index("b")]
+    tout = term(x6, ca.vertcat(ph_t, p_t, k_t, m))
+    pout = gen.load("robot_premanoeuvre")(x6, ca.vertcat(xk[7], k_pre, m, inertia, b))
     run = xk[0] < 0.5
-    latched = ca.logic_or(xk[5] > 0.5, ca.logic_and(run, ca.logic_and(on > 0.5, tout[0] > 0.5)))
-    force = ca.if_else(latched, tout[1:3], ca.vertcat(diag[i1], diag[i2]))
+    pre_on = xk[6] > 0.5
+    pre_next = ca.if_else(ca.logic_and(run, pout[0] > 0.5), 0, xk[6])
+    latched = ca.logic_or(xk[5] > 0.5, ca.logic_and(ca.logic_and(run, ca.logic_not(pre_on)),
+                                                    ca.logic_and(on > 0.5, tout[0] > 0.5)))
+    force = ca.if_else(latched, tout[1:3], ca.if_else(pre_on, pout[1:3],
+                                                      ca.vertcat(diag[i1], diag[i2])))
+    if phased:
+        clocks_next = ca.if_else(pre_on, clocks, clocks_next)
     out, buf = _hold(run, force, xk[1:3], xk[3:5], delay)
     count = ca.if_else(xk[0] + 1 >= n_c - 0.5, 0, xk[0] + 1)
     fn = ca.Function("controller", [xhat, xk, p],
-                     [out, ca.vertcat(count, out, buf, ca.if_else(latched, 1, 0))],
+                     [out, ca.vertcat(count, out, buf, ca.if_else(latched, 1, 0), pre_next,
+                                      xk[7], clocks_next)],
                      ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
-    sig = ca.Function("controller_sig", [xhat, p], [diag], ["xhat", "p_ctl"], ["diag"])
+    sig = ca.Function("controller_sig", [xhat, xk, p], [diag], ["xhat", "xk", "p_ctl"],
+                      ["diag"])
     dport = gen.describe(name).output("diag")
     pv = np.array([*_vec(name, "p", p_design), *_vec(name, "gains", gains), n_control,
-                   *terminal])
-    return Block("controller", fn, pv, np.zeros(6),
-                 ("ctl_count", "F_cmd1", "F_cmd2", "F_buf1", "F_buf2", "terminal"),
-                 ("1", "N", "N", "N", "N", "1"), ("F_ref1", "F_ref2"), ("N", "N"),
+                   *terminal, t_control, pre[2]])
+    clock_lab = tuple(gen.describe(name).input("xc").labels) if phased else ()
+    clock_units = tuple(gen.describe(name).input("xc").units) if phased else ()
+    return Block("controller", fn, pv, np.array([0.0] * 6 + [pre[0], pre[1]] + [0.0] * nxc),
+                 ("ctl_count", "F_cmd1", "F_cmd2", "F_buf1", "F_buf2", "terminal",
+                  "premanoeuvre", "pre_target", *clock_lab),
+                 ("1", "N", "N", "N", "N", "1", "1", "1", *clock_units), ("F_ref1", "F_ref2"),
+                 ("N", "N"),
                  signals=sig, signal_labels=tuple(dport.labels),
                  signal_units=tuple(dport.units),
                  doc=f"{law} law's force commands, sampled, terminal phase")
@@ -221,13 +253,15 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
 def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDArray[np.float64],
                        n_control: int, delay: int, t_control: float, xc0: NDArray[np.float64],
                        euler_substeps: int = 10) -> Block:
-    """The turning law sampled every ``n_control`` ticks; its states by forward Euler.
+    """The turning law sampled every ``n_control`` ticks, with its observer sampled too.
 
     ``turning_controller`` gives the torques from the measured state and the controller
-    states ``[s_int, zeta_hat, F3_hat]``; those advance by ``euler_substeps`` forward-Euler
-    steps of ``turning_controller_dynamics`` per sample on the held measurements (a
-    discrete-time observer running ``euler_substeps`` times faster than the law, as the
-    ideal world's 10 RK4 sub-steps do). State ``[count, tau1, tau2, buf1, buf2, xc]``.
+    states ``[s_int, zeta_hat, F3_hat]``. ``euler_substeps = 0`` (default): the observer
+    is the discrete-time correction ``robot_observer`` (one-step equivalent injection,
+    saturated at ``N``), updated with each new measurement before the law runs; ``> 0``:
+    the continuous observer by that many forward-Euler steps per sample on the held
+    measurements (measured to fail: the held ``zeta`` turns the switching into bursts).
+    State ``[count, tau1, tau2, buf1, buf2, xc]``.
     """
     ctl = gen.load("turning_controller" if controller == "esc"
                    else f"turning_controller_{controller}")
@@ -237,12 +271,21 @@ def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDA
     p = ca.SX.sym("p_ctl", npf + ng + 1)
     pm, g, n_c = p[:npf], p[npf:npf + ng], p[npf + ng]
     xc = xk[5:8]
-    tau = ctl(xhat, xc, pm, g)
-    h = t_control / euler_substeps
-    xc_new = xc
-    for _ in range(euler_substeps):
-        xc_new = xc_new + h * dyn(xhat, xc_new, tau, pm, g)
     run = xk[0] < 0.5
+    if euler_substeps > 0:
+        tau = ctl(xhat, xc, pm, g)
+        h = t_control / euler_substeps
+        xc_new = xc
+        for _ in range(euler_substeps):
+            xc_new = xc_new + h * dyn(xhat, xc_new, tau, pm, g)
+    else:  # the discrete-time observer (robot_observer), then the law on its estimate
+        zeta_m = gen.load("observer_zeta")(xhat, pm)
+        gl = list(gen.describe("turning_controller").input("gains").labels)
+        pobs = ca.vertcat(g[gl.index("N_obs")], g[gl.index("T_f")], t_control)
+        obs = gen.load("robot_observer")(zeta_m, xc[1:3], xk[1:3], pm, pobs)
+        s_rate = dyn(xhat, xc, xk[1:3], pm, g)[0]
+        xc_new = ca.vertcat(xc[0] + t_control * s_rate, obs[0], obs[1])
+        tau = ctl(xhat, xc_new, pm, g)
     out, buf = _hold(run, tau, xk[1:3], xk[3:5], delay)
     xc_next = ca.if_else(run, xc_new, xc)
     count = ca.if_else(xk[0] + 1 >= n_c - 0.5, 0, xk[0] + 1)
