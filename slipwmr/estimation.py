@@ -72,7 +72,7 @@ class EstimatorTuning:
     sensors: tuple[str, ...] = ("encoder", "gyro", "pose")
     q_pose: float = 1e-9
     q_vel: float = 2e-6
-    q_wheel: float = 10.0
+    q_wheel: float = 1.0
     q_mu: float = 1e-4
     q_bias: float = 1e-12
     r_encoder: float = math.nan
