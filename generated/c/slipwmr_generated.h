@@ -22,6 +22,309 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
+/* estimation_h_accel: Eqs. 3-6, 11 (ours, sensor): accelerometer specific force at ``(mx, my)``, body frame.
+ *   paper equations: -
+ *   derived by derive.estimation.h_accel (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: accel measurement model
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: axle centre P_o x
+ *     [1] y0 [m]: axle centre P_o y
+ *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: gyro bias
+ *   input 1 'u' (2 entries; arg[1]):
+ *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 2 'p' (18 entries; arg[2]):
+ *     [0] m [kg]: robot mass
+ *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: half track: wheel centre to P_o
+ *     [4] d [m]: distance P_c ahead of P_o
+ *     [5] r [m]: wheel radius
+ *     [6] K1x [N]: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: longitudinal MF shape factor
+ *     [8] K3x [1]: longitudinal MF stiffness factor
+ *     [9] K4x [1]: longitudinal MF curvature factor
+ *     [10] K1y [N]: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: lateral MF shape factor
+ *     [12] K3y [1/rad]: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: lateral MF curvature factor
+ *     [14] eps_v [m/s]: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: IMU position ahead of P_o (body x)
+ *     [17] my [m]: IMU position left of P_o (body y)
+ *   output 0 'y' (2 entries; res[0]):
+ *     [0] acc_x [m/s^2]: accelerometer measurement model, body x: specific force at its mounting point
+ *     [1] acc_y [m/s^2]: accelerometer measurement model, body y: specific force at its mounting point
+ */
+int estimation_h_accel(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_h_accel_checkout(void);
+void estimation_h_accel_release(int mem);
+void estimation_h_accel_incref(void);
+void estimation_h_accel_decref(void);
+casadi_int estimation_h_accel_n_in(void);
+casadi_int estimation_h_accel_n_out(void);
+casadi_real estimation_h_accel_default_in(casadi_int i);
+const char* estimation_h_accel_name_in(casadi_int i);
+const char* estimation_h_accel_name_out(casadi_int i);
+const casadi_int* estimation_h_accel_sparsity_in(casadi_int i);
+const casadi_int* estimation_h_accel_sparsity_out(casadi_int i);
+int estimation_h_accel_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_h_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_h_accel_SZ_ARG 3
+#define estimation_h_accel_SZ_RES 1
+#define estimation_h_accel_SZ_IW 0
+#define estimation_h_accel_SZ_W 0
+/* estimation_h_encoder: Encoders (ours): the wheel spin rates ``[th1_dot, th2_dot]``.
+ *   paper equations: -
+ *   derived by derive.estimation.h_encoder (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: encoder measurement model
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: axle centre P_o x
+ *     [1] y0 [m]: axle centre P_o y
+ *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: gyro bias
+ *   input 1 'u' (2 entries; arg[1]):
+ *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 2 'p' (18 entries; arg[2]):
+ *     [0] m [kg]: robot mass
+ *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: half track: wheel centre to P_o
+ *     [4] d [m]: distance P_c ahead of P_o
+ *     [5] r [m]: wheel radius
+ *     [6] K1x [N]: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: longitudinal MF shape factor
+ *     [8] K3x [1]: longitudinal MF stiffness factor
+ *     [9] K4x [1]: longitudinal MF curvature factor
+ *     [10] K1y [N]: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: lateral MF shape factor
+ *     [12] K3y [1/rad]: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: lateral MF curvature factor
+ *     [14] eps_v [m/s]: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: IMU position ahead of P_o (body x)
+ *     [17] my [m]: IMU position left of P_o (body y)
+ *   output 0 'y' (2 entries; res[0]):
+ *     [0] w1 [rad/s]: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] w2 [rad/s]: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ */
+int estimation_h_encoder(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_h_encoder_checkout(void);
+void estimation_h_encoder_release(int mem);
+void estimation_h_encoder_incref(void);
+void estimation_h_encoder_decref(void);
+casadi_int estimation_h_encoder_n_in(void);
+casadi_int estimation_h_encoder_n_out(void);
+casadi_real estimation_h_encoder_default_in(casadi_int i);
+const char* estimation_h_encoder_name_in(casadi_int i);
+const char* estimation_h_encoder_name_out(casadi_int i);
+const casadi_int* estimation_h_encoder_sparsity_in(casadi_int i);
+const casadi_int* estimation_h_encoder_sparsity_out(casadi_int i);
+int estimation_h_encoder_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_h_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_h_encoder_SZ_ARG 3
+#define estimation_h_encoder_SZ_RES 1
+#define estimation_h_encoder_SZ_IW 0
+#define estimation_h_encoder_SZ_W 0
+/* estimation_h_gyro: Eqs. 3-5 (ours, sensor): gyro reading ``phi' + b_g = (v1 - v2)/(2 b) + b_g``.
+ *   paper equations: -
+ *   derived by derive.estimation.h_gyro (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: gyro measurement model
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: axle centre P_o x
+ *     [1] y0 [m]: axle centre P_o y
+ *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: gyro bias
+ *   input 1 'u' (2 entries; arg[1]):
+ *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 2 'p' (18 entries; arg[2]):
+ *     [0] m [kg]: robot mass
+ *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: half track: wheel centre to P_o
+ *     [4] d [m]: distance P_c ahead of P_o
+ *     [5] r [m]: wheel radius
+ *     [6] K1x [N]: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: longitudinal MF shape factor
+ *     [8] K3x [1]: longitudinal MF stiffness factor
+ *     [9] K4x [1]: longitudinal MF curvature factor
+ *     [10] K1y [N]: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: lateral MF shape factor
+ *     [12] K3y [1/rad]: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: lateral MF curvature factor
+ *     [14] eps_v [m/s]: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: IMU position ahead of P_o (body x)
+ *     [17] my [m]: IMU position left of P_o (body y)
+ *   output 0 'y' (1 entries; res[0]):
+ *     [0] gyro [rad/s]: gyro measurement model: yaw rate + gyro bias
+ */
+int estimation_h_gyro(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_h_gyro_checkout(void);
+void estimation_h_gyro_release(int mem);
+void estimation_h_gyro_incref(void);
+void estimation_h_gyro_decref(void);
+casadi_int estimation_h_gyro_n_in(void);
+casadi_int estimation_h_gyro_n_out(void);
+casadi_real estimation_h_gyro_default_in(casadi_int i);
+const char* estimation_h_gyro_name_in(casadi_int i);
+const char* estimation_h_gyro_name_out(casadi_int i);
+const casadi_int* estimation_h_gyro_sparsity_in(casadi_int i);
+const casadi_int* estimation_h_gyro_sparsity_out(casadi_int i);
+int estimation_h_gyro_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_h_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_h_gyro_SZ_ARG 3
+#define estimation_h_gyro_SZ_RES 1
+#define estimation_h_gyro_SZ_IW 0
+#define estimation_h_gyro_SZ_W 0
+/* estimation_h_pose: Pose source (ours): ``[x0, y0, phi]`` of ``P_o``.
+ *   paper equations: -
+ *   derived by derive.estimation.h_pose (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: pose measurement model
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: axle centre P_o x
+ *     [1] y0 [m]: axle centre P_o y
+ *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: gyro bias
+ *   input 1 'u' (2 entries; arg[1]):
+ *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 2 'p' (18 entries; arg[2]):
+ *     [0] m [kg]: robot mass
+ *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: half track: wheel centre to P_o
+ *     [4] d [m]: distance P_c ahead of P_o
+ *     [5] r [m]: wheel radius
+ *     [6] K1x [N]: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: longitudinal MF shape factor
+ *     [8] K3x [1]: longitudinal MF stiffness factor
+ *     [9] K4x [1]: longitudinal MF curvature factor
+ *     [10] K1y [N]: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: lateral MF shape factor
+ *     [12] K3y [1/rad]: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: lateral MF curvature factor
+ *     [14] eps_v [m/s]: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: IMU position ahead of P_o (body x)
+ *     [17] my [m]: IMU position left of P_o (body y)
+ *   output 0 'y' (3 entries; res[0]):
+ *     [0] x0_m [m]: axle centre P_o x
+ *     [1] y0_m [m]: axle centre P_o y
+ *     [2] phi_m [rad]: heading (yaw), counter-clockwise from world x
+ */
+int estimation_h_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_h_pose_checkout(void);
+void estimation_h_pose_release(int mem);
+void estimation_h_pose_incref(void);
+void estimation_h_pose_decref(void);
+casadi_int estimation_h_pose_n_in(void);
+casadi_int estimation_h_pose_n_out(void);
+casadi_real estimation_h_pose_default_in(casadi_int i);
+const char* estimation_h_pose_name_in(casadi_int i);
+const char* estimation_h_pose_name_out(casadi_int i);
+const casadi_int* estimation_h_pose_sparsity_in(casadi_int i);
+const casadi_int* estimation_h_pose_sparsity_out(casadi_int i);
+int estimation_h_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_h_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_h_pose_SZ_ARG 3
+#define estimation_h_pose_SZ_RES 1
+#define estimation_h_pose_SZ_IW 0
+#define estimation_h_pose_SZ_W 0
+/* estimation_process: Eqs. 1b, 2, 6, 10, 11 (ours, augmented): ``d/dt [x_full, mu_e, b_g]``.
+ *   paper equations: 1b, 2, 6, 10, 11
+ *   derived by derive.estimation.process_rhs (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: full plant, K1 scaled by mu_e/mu_n, random-walk mu_e, b_g
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: axle centre P_o x
+ *     [1] y0 [m]: axle centre P_o y
+ *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: gyro bias
+ *   input 1 'u' (2 entries; arg[1]):
+ *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 2 'p' (18 entries; arg[2]):
+ *     [0] m [kg]: robot mass
+ *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: half track: wheel centre to P_o
+ *     [4] d [m]: distance P_c ahead of P_o
+ *     [5] r [m]: wheel radius
+ *     [6] K1x [N]: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: longitudinal MF shape factor
+ *     [8] K3x [1]: longitudinal MF stiffness factor
+ *     [9] K4x [1]: longitudinal MF curvature factor
+ *     [10] K1y [N]: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: lateral MF shape factor
+ *     [12] K3y [1/rad]: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: lateral MF curvature factor
+ *     [14] eps_v [m/s]: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: IMU position ahead of P_o (body x)
+ *     [17] my [m]: IMU position left of P_o (body y)
+ *   output 0 'xdot' (10 entries; res[0]):
+ *     [0] x0_dot [m/s]: rate of: axle centre P_o x
+ *     [1] y0_dot [m/s]: rate of: axle centre P_o y
+ *     [2] phi_dot [rad/s]: yaw rate (w in Eq. 9)
+ *     [3] eta_ddot [m/s^2]: lateral acceleration of P_o in the body frame
+ *     [4] v1_dot [m/s^2]: rate of v1 (Wheel 1 is the right wheel)
+ *     [5] v2_dot [m/s^2]: rate of v2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_ddot [rad/s^2]: wheel 1 spin acceleration (Wheel 1 is the right wheel)
+ *     [7] th2_ddot [rad/s^2]: wheel 2 spin acceleration (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e_dot [1/s]: rate of: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g_dot [1/s^2]: rate of: gyro bias
+ */
+int estimation_process(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_process_checkout(void);
+void estimation_process_release(int mem);
+void estimation_process_incref(void);
+void estimation_process_decref(void);
+casadi_int estimation_process_n_in(void);
+casadi_int estimation_process_n_out(void);
+casadi_real estimation_process_default_in(casadi_int i);
+const char* estimation_process_name_in(casadi_int i);
+const char* estimation_process_name_out(casadi_int i);
+const casadi_int* estimation_process_sparsity_in(casadi_int i);
+const casadi_int* estimation_process_sparsity_out(casadi_int i);
+int estimation_process_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_process_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_process_SZ_ARG 3
+#define estimation_process_SZ_RES 1
+#define estimation_process_SZ_IW 0
+#define estimation_process_SZ_W 0
 /* model_design_forces: Eqs. 2, 8: ``[F1, F2, F3, sr1, sr2, sa]`` of the Sec. 3.1 design plant.
  *   paper equations: 2, 8
  *   derived by derive.model.design_plant_forces (derive/); Do NOT modify by hand: run `make derive`.
@@ -2052,6 +2355,1408 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
 #define turning_tyre_SZ_RES 1
 #define turning_tyre_SZ_IW 0
 #define turning_tyre_SZ_W 0
+/* estimation_predict: EKF prediction (ours): one RK4 step of ``estimation_process`` and its covariance.
+ *   paper equations: 1b, 2, 6, 10, 11
+ *   derived by derive.estimation.build_predict (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: RK4 step + covariance by algorithmic differentiation (ca.jacobian)
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: estimate: axle centre P_o x
+ *     [1] y0 [m]: estimate: axle centre P_o y
+ *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: estimate: gyro bias
+ *   input 1 'P' (100 entries; arg[1]):
+ *     [0] P_0_0 [m*m]: covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
+ *     [88] P_8_8 [1]: covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *   input 2 'tau' (2 entries; arg[2]):
+ *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 3 'q' (10 entries; arg[3]):
+ *     [0] x0 [(m)^2*s]: process noise variance of: axle centre P_o x
+ *     [1] y0 [(m)^2*s]: process noise variance of: axle centre P_o y
+ *     [2] phi [(rad)^2*s]: process noise variance of: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [(m/s)^2*s]: process noise variance of: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [(rad/s)^2*s]: process noise variance of: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [(rad/s)^2*s]: process noise variance of: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [(1/s)^2*s]: process noise variance of: gyro bias
+ *   input 4 'p' (18 entries; arg[4]):
+ *     [0] m [kg]: plant parameter: robot mass
+ *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: plant parameter: half track: wheel centre to P_o
+ *     [4] d [m]: plant parameter: distance P_c ahead of P_o
+ *     [5] r [m]: plant parameter: wheel radius
+ *     [6] K1x [N]: plant parameter: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: plant parameter: longitudinal MF shape factor
+ *     [8] K3x [1]: plant parameter: longitudinal MF stiffness factor
+ *     [9] K4x [1]: plant parameter: longitudinal MF curvature factor
+ *     [10] K1y [N]: plant parameter: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: plant parameter: lateral MF shape factor
+ *     [12] K3y [1/rad]: plant parameter: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: plant parameter: lateral MF curvature factor
+ *     [14] eps_v [m/s]: plant parameter: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
+ *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
+ *   input 5 'dt' (1 entries; arg[5]):
+ *     [0] dt [s]: estimator period [s]: dt
+ *   output 0 'x_pred' (10 entries; res[0]):
+ *     [0] x0 [m]: predicted estimate: axle centre P_o x
+ *     [1] y0 [m]: predicted estimate: axle centre P_o y
+ *     [2] phi [rad]: predicted estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: predicted estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: predicted estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: predicted estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: predicted estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: predicted estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: predicted estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: predicted estimate: gyro bias
+ *   output 1 'P_pred' (100 entries; res[1]):
+ *     [0] P_0_0 [m*m]: predicted covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: predicted covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: predicted covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: predicted covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: predicted covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: predicted covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: predicted covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: predicted covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: predicted covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: predicted covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: predicted covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: predicted covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: predicted covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: predicted covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: predicted covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: predicted covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: predicted covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: predicted covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: predicted covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: predicted covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: predicted covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: predicted covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: predicted covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: predicted covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: predicted covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: predicted covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: predicted covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: predicted covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: predicted covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: predicted covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: predicted covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: predicted covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: predicted covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: predicted covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: predicted covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: predicted covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: predicted covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: predicted covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: predicted covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: predicted covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: predicted covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: predicted covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: predicted covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: predicted covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: predicted covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: predicted covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: predicted covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: predicted covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: predicted covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: predicted covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: predicted covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: predicted covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: predicted covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: predicted covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: predicted covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: predicted covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: predicted covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: predicted covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: predicted covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: predicted covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: predicted covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: predicted covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: predicted covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: predicted covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: predicted covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: predicted covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: predicted covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: predicted covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: predicted covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: predicted covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: predicted covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: predicted covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: predicted covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: predicted covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: predicted covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: predicted covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: predicted covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: predicted covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: predicted covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: predicted covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: predicted covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: predicted covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: predicted covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: predicted covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: predicted covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: predicted covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: predicted covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: predicted covariance entry: P_7_8
+ *     [88] P_8_8 [1]: predicted covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: predicted covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: predicted covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: predicted covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: predicted covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: predicted covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: predicted covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: predicted covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: predicted covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: predicted covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: predicted covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: predicted covariance entry: P_9_9
+ */
+int estimation_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_predict_checkout(void);
+void estimation_predict_release(int mem);
+void estimation_predict_incref(void);
+void estimation_predict_decref(void);
+casadi_int estimation_predict_n_in(void);
+casadi_int estimation_predict_n_out(void);
+casadi_real estimation_predict_default_in(casadi_int i);
+const char* estimation_predict_name_in(casadi_int i);
+const char* estimation_predict_name_out(casadi_int i);
+const casadi_int* estimation_predict_sparsity_in(casadi_int i);
+const casadi_int* estimation_predict_sparsity_out(casadi_int i);
+int estimation_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_predict_SZ_ARG 6
+#define estimation_predict_SZ_RES 2
+#define estimation_predict_SZ_IW 0
+#define estimation_predict_SZ_W 0
+/* estimation_update_accel: EKF update for ``sensor`` (ours): Joseph form, innovation and NIS.
+ *   paper equations: -
+ *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: Joseph-form EKF update with the accel; H by ca.jacobian
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: estimate: axle centre P_o x
+ *     [1] y0 [m]: estimate: axle centre P_o y
+ *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: estimate: gyro bias
+ *   input 1 'P' (100 entries; arg[1]):
+ *     [0] P_0_0 [m*m]: covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
+ *     [88] P_8_8 [1]: covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *   input 2 'y' (2 entries; arg[2]):
+ *     [0] acc_x [m/s^2]: measurement: accelerometer measurement model, body x: specific force at its mounting point
+ *     [1] acc_y [m/s^2]: measurement: accelerometer measurement model, body y: specific force at its mounting point
+ *   input 3 'r' (2 entries; arg[3]):
+ *     [0] acc_x [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body x: specific force at its mounting point
+ *     [1] acc_y [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body y: specific force at its mounting point
+ *   input 4 'tau' (2 entries; arg[4]):
+ *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 5 'p' (18 entries; arg[5]):
+ *     [0] m [kg]: plant parameter: robot mass
+ *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: plant parameter: half track: wheel centre to P_o
+ *     [4] d [m]: plant parameter: distance P_c ahead of P_o
+ *     [5] r [m]: plant parameter: wheel radius
+ *     [6] K1x [N]: plant parameter: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: plant parameter: longitudinal MF shape factor
+ *     [8] K3x [1]: plant parameter: longitudinal MF stiffness factor
+ *     [9] K4x [1]: plant parameter: longitudinal MF curvature factor
+ *     [10] K1y [N]: plant parameter: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: plant parameter: lateral MF shape factor
+ *     [12] K3y [1/rad]: plant parameter: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: plant parameter: lateral MF curvature factor
+ *     [14] eps_v [m/s]: plant parameter: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
+ *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
+ *   output 0 'x_upd' (10 entries; res[0]):
+ *     [0] x0 [m]: updated estimate: axle centre P_o x
+ *     [1] y0 [m]: updated estimate: axle centre P_o y
+ *     [2] phi [rad]: updated estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: updated estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: updated estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: updated estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: updated estimate: gyro bias
+ *   output 1 'P_upd' (100 entries; res[1]):
+ *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: updated covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: updated covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: updated covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: updated covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: updated covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: updated covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: updated covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: updated covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: updated covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: updated covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: updated covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: updated covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: updated covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: updated covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: updated covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: updated covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: updated covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: updated covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
+ *     [88] P_8_8 [1]: updated covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: updated covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: updated covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: updated covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: updated covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: updated covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: updated covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: updated covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: updated covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: updated covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: updated covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: updated covariance entry: P_9_9
+ *   output 2 'innov' (2 entries; res[2]):
+ *     [0] acc_x [m/s^2]: innovation: accelerometer measurement model, body x: specific force at its mounting point
+ *     [1] acc_y [m/s^2]: innovation: accelerometer measurement model, body y: specific force at its mounting point
+ *   output 3 'nis' (1 entries; res[3]):
+ *     [0] nis [1]: normalised innovation squared (chi-square with dim(y) degrees of freedom): nis
+ */
+int estimation_update_accel(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_update_accel_checkout(void);
+void estimation_update_accel_release(int mem);
+void estimation_update_accel_incref(void);
+void estimation_update_accel_decref(void);
+casadi_int estimation_update_accel_n_in(void);
+casadi_int estimation_update_accel_n_out(void);
+casadi_real estimation_update_accel_default_in(casadi_int i);
+const char* estimation_update_accel_name_in(casadi_int i);
+const char* estimation_update_accel_name_out(casadi_int i);
+const casadi_int* estimation_update_accel_sparsity_in(casadi_int i);
+const casadi_int* estimation_update_accel_sparsity_out(casadi_int i);
+int estimation_update_accel_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_update_accel_SZ_ARG 6
+#define estimation_update_accel_SZ_RES 4
+#define estimation_update_accel_SZ_IW 0
+#define estimation_update_accel_SZ_W 0
+/* estimation_update_encoder: EKF update for ``sensor`` (ours): Joseph form, innovation and NIS.
+ *   paper equations: -
+ *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: Joseph-form EKF update with the encoder; H by ca.jacobian
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: estimate: axle centre P_o x
+ *     [1] y0 [m]: estimate: axle centre P_o y
+ *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: estimate: gyro bias
+ *   input 1 'P' (100 entries; arg[1]):
+ *     [0] P_0_0 [m*m]: covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
+ *     [88] P_8_8 [1]: covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *   input 2 'y' (2 entries; arg[2]):
+ *     [0] w1 [1/s]: measurement: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] w2 [1/s]: measurement: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 3 'r' (2 entries; arg[3]):
+ *     [0] w1 [(1/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] w2 [(1/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 4 'tau' (2 entries; arg[4]):
+ *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 5 'p' (18 entries; arg[5]):
+ *     [0] m [kg]: plant parameter: robot mass
+ *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: plant parameter: half track: wheel centre to P_o
+ *     [4] d [m]: plant parameter: distance P_c ahead of P_o
+ *     [5] r [m]: plant parameter: wheel radius
+ *     [6] K1x [N]: plant parameter: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: plant parameter: longitudinal MF shape factor
+ *     [8] K3x [1]: plant parameter: longitudinal MF stiffness factor
+ *     [9] K4x [1]: plant parameter: longitudinal MF curvature factor
+ *     [10] K1y [N]: plant parameter: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: plant parameter: lateral MF shape factor
+ *     [12] K3y [1/rad]: plant parameter: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: plant parameter: lateral MF curvature factor
+ *     [14] eps_v [m/s]: plant parameter: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
+ *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
+ *   output 0 'x_upd' (10 entries; res[0]):
+ *     [0] x0 [m]: updated estimate: axle centre P_o x
+ *     [1] y0 [m]: updated estimate: axle centre P_o y
+ *     [2] phi [rad]: updated estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: updated estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: updated estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: updated estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: updated estimate: gyro bias
+ *   output 1 'P_upd' (100 entries; res[1]):
+ *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: updated covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: updated covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: updated covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: updated covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: updated covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: updated covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: updated covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: updated covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: updated covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: updated covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: updated covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: updated covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: updated covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: updated covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: updated covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: updated covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: updated covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: updated covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
+ *     [88] P_8_8 [1]: updated covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: updated covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: updated covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: updated covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: updated covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: updated covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: updated covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: updated covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: updated covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: updated covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: updated covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: updated covariance entry: P_9_9
+ *   output 2 'innov' (2 entries; res[2]):
+ *     [0] w1 [1/s]: innovation: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] w2 [1/s]: innovation: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   output 3 'nis' (1 entries; res[3]):
+ *     [0] nis [1]: normalised innovation squared (chi-square with dim(y) degrees of freedom): nis
+ */
+int estimation_update_encoder(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_update_encoder_checkout(void);
+void estimation_update_encoder_release(int mem);
+void estimation_update_encoder_incref(void);
+void estimation_update_encoder_decref(void);
+casadi_int estimation_update_encoder_n_in(void);
+casadi_int estimation_update_encoder_n_out(void);
+casadi_real estimation_update_encoder_default_in(casadi_int i);
+const char* estimation_update_encoder_name_in(casadi_int i);
+const char* estimation_update_encoder_name_out(casadi_int i);
+const casadi_int* estimation_update_encoder_sparsity_in(casadi_int i);
+const casadi_int* estimation_update_encoder_sparsity_out(casadi_int i);
+int estimation_update_encoder_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_update_encoder_SZ_ARG 6
+#define estimation_update_encoder_SZ_RES 4
+#define estimation_update_encoder_SZ_IW 0
+#define estimation_update_encoder_SZ_W 0
+/* estimation_update_gyro: EKF update for ``sensor`` (ours): Joseph form, innovation and NIS.
+ *   paper equations: -
+ *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: Joseph-form EKF update with the gyro; H by ca.jacobian
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: estimate: axle centre P_o x
+ *     [1] y0 [m]: estimate: axle centre P_o y
+ *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: estimate: gyro bias
+ *   input 1 'P' (100 entries; arg[1]):
+ *     [0] P_0_0 [m*m]: covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
+ *     [88] P_8_8 [1]: covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *   input 2 'y' (1 entries; arg[2]):
+ *     [0] gyro [1/s]: measurement: gyro measurement model: yaw rate + gyro bias
+ *   input 3 'r' (1 entries; arg[3]):
+ *     [0] gyro [(1/s)^2]: measurement noise variance of: gyro measurement model: yaw rate + gyro bias
+ *   input 4 'tau' (2 entries; arg[4]):
+ *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 5 'p' (18 entries; arg[5]):
+ *     [0] m [kg]: plant parameter: robot mass
+ *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: plant parameter: half track: wheel centre to P_o
+ *     [4] d [m]: plant parameter: distance P_c ahead of P_o
+ *     [5] r [m]: plant parameter: wheel radius
+ *     [6] K1x [N]: plant parameter: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: plant parameter: longitudinal MF shape factor
+ *     [8] K3x [1]: plant parameter: longitudinal MF stiffness factor
+ *     [9] K4x [1]: plant parameter: longitudinal MF curvature factor
+ *     [10] K1y [N]: plant parameter: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: plant parameter: lateral MF shape factor
+ *     [12] K3y [1/rad]: plant parameter: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: plant parameter: lateral MF curvature factor
+ *     [14] eps_v [m/s]: plant parameter: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
+ *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
+ *   output 0 'x_upd' (10 entries; res[0]):
+ *     [0] x0 [m]: updated estimate: axle centre P_o x
+ *     [1] y0 [m]: updated estimate: axle centre P_o y
+ *     [2] phi [rad]: updated estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: updated estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: updated estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: updated estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: updated estimate: gyro bias
+ *   output 1 'P_upd' (100 entries; res[1]):
+ *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: updated covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: updated covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: updated covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: updated covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: updated covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: updated covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: updated covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: updated covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: updated covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: updated covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: updated covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: updated covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: updated covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: updated covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: updated covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: updated covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: updated covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: updated covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
+ *     [88] P_8_8 [1]: updated covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: updated covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: updated covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: updated covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: updated covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: updated covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: updated covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: updated covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: updated covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: updated covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: updated covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: updated covariance entry: P_9_9
+ *   output 2 'innov' (1 entries; res[2]):
+ *     [0] gyro [1/s]: innovation: gyro measurement model: yaw rate + gyro bias
+ *   output 3 'nis' (1 entries; res[3]):
+ *     [0] nis [1]: normalised innovation squared (chi-square with dim(y) degrees of freedom): nis
+ */
+int estimation_update_gyro(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_update_gyro_checkout(void);
+void estimation_update_gyro_release(int mem);
+void estimation_update_gyro_incref(void);
+void estimation_update_gyro_decref(void);
+casadi_int estimation_update_gyro_n_in(void);
+casadi_int estimation_update_gyro_n_out(void);
+casadi_real estimation_update_gyro_default_in(casadi_int i);
+const char* estimation_update_gyro_name_in(casadi_int i);
+const char* estimation_update_gyro_name_out(casadi_int i);
+const casadi_int* estimation_update_gyro_sparsity_in(casadi_int i);
+const casadi_int* estimation_update_gyro_sparsity_out(casadi_int i);
+int estimation_update_gyro_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_update_gyro_SZ_ARG 6
+#define estimation_update_gyro_SZ_RES 4
+#define estimation_update_gyro_SZ_IW 0
+#define estimation_update_gyro_SZ_W 0
+/* estimation_update_pose: EKF update for ``sensor`` (ours): Joseph form, innovation and NIS.
+ *   paper equations: -
+ *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: Joseph-form EKF update with the pose; H by ca.jacobian
+ *   input 0 'x' (10 entries; arg[0]):
+ *     [0] x0 [m]: estimate: axle centre P_o x
+ *     [1] y0 [m]: estimate: axle centre P_o y
+ *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: estimate: gyro bias
+ *   input 1 'P' (100 entries; arg[1]):
+ *     [0] P_0_0 [m*m]: covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
+ *     [88] P_8_8 [1]: covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *   input 2 'y' (3 entries; arg[2]):
+ *     [0] x0_m [m]: measurement: axle centre P_o x
+ *     [1] y0_m [m]: measurement: axle centre P_o y
+ *     [2] phi_m [1]: measurement: heading (yaw), counter-clockwise from world x
+ *   input 3 'r' (3 entries; arg[3]):
+ *     [0] x0_m [(m)^2]: measurement noise variance of: axle centre P_o x
+ *     [1] y0_m [(m)^2]: measurement noise variance of: axle centre P_o y
+ *     [2] phi_m [1]: measurement noise variance of: heading (yaw), counter-clockwise from world x
+ *   input 4 'tau' (2 entries; arg[4]):
+ *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 5 'p' (18 entries; arg[5]):
+ *     [0] m [kg]: plant parameter: robot mass
+ *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: plant parameter: half track: wheel centre to P_o
+ *     [4] d [m]: plant parameter: distance P_c ahead of P_o
+ *     [5] r [m]: plant parameter: wheel radius
+ *     [6] K1x [N]: plant parameter: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: plant parameter: longitudinal MF shape factor
+ *     [8] K3x [1]: plant parameter: longitudinal MF stiffness factor
+ *     [9] K4x [1]: plant parameter: longitudinal MF curvature factor
+ *     [10] K1y [N]: plant parameter: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: plant parameter: lateral MF shape factor
+ *     [12] K3y [1/rad]: plant parameter: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: plant parameter: lateral MF curvature factor
+ *     [14] eps_v [m/s]: plant parameter: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
+ *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
+ *   output 0 'x_upd' (10 entries; res[0]):
+ *     [0] x0 [m]: updated estimate: axle centre P_o x
+ *     [1] y0 [m]: updated estimate: axle centre P_o y
+ *     [2] phi [rad]: updated estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: updated estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: updated estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: updated estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
+ *     [9] b_g [1/s]: updated estimate: gyro bias
+ *   output 1 'P_upd' (100 entries; res[1]):
+ *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: updated covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: updated covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: updated covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: updated covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
+ *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
+ *     [9] P_9_0 [1/s*m]: updated covariance entry: P_9_0
+ *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
+ *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
+ *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
+ *     [13] P_3_1 [m/s*m]: updated covariance entry: P_3_1
+ *     [14] P_4_1 [m/s*m]: updated covariance entry: P_4_1
+ *     [15] P_5_1 [m/s*m]: updated covariance entry: P_5_1
+ *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
+ *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
+ *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
+ *     [19] P_9_1 [1/s*m]: updated covariance entry: P_9_1
+ *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
+ *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
+ *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
+ *     [23] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
+ *     [24] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
+ *     [25] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
+ *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
+ *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
+ *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
+ *     [29] P_9_2 [1/s*rad]: updated covariance entry: P_9_2
+ *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
+ *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
+ *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
+ *     [33] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
+ *     [34] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
+ *     [35] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
+ *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
+ *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
+ *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
+ *     [39] P_9_3 [1/s*m/s]: updated covariance entry: P_9_3
+ *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
+ *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
+ *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
+ *     [43] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
+ *     [44] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
+ *     [45] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
+ *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
+ *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
+ *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
+ *     [49] P_9_4 [1/s*m/s]: updated covariance entry: P_9_4
+ *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
+ *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
+ *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
+ *     [53] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
+ *     [54] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
+ *     [55] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
+ *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
+ *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
+ *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
+ *     [59] P_9_5 [1/s*m/s]: updated covariance entry: P_9_5
+ *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
+ *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
+ *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
+ *     [63] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
+ *     [64] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
+ *     [65] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
+ *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
+ *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
+ *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
+ *     [69] P_9_6 [1/s*rad/s]: updated covariance entry: P_9_6
+ *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
+ *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
+ *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
+ *     [73] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
+ *     [74] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
+ *     [75] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
+ *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
+ *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
+ *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
+ *     [79] P_9_7 [1/s*rad/s]: updated covariance entry: P_9_7
+ *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
+ *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
+ *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
+ *     [83] P_3_8 [m/s*1]: updated covariance entry: P_3_8
+ *     [84] P_4_8 [m/s*1]: updated covariance entry: P_4_8
+ *     [85] P_5_8 [m/s*1]: updated covariance entry: P_5_8
+ *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
+ *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
+ *     [88] P_8_8 [1]: updated covariance entry: P_8_8
+ *     [89] P_9_8 [1/s*1]: updated covariance entry: P_9_8
+ *     [90] P_0_9 [m*1/s]: updated covariance entry: P_0_9
+ *     [91] P_1_9 [m*1/s]: updated covariance entry: P_1_9
+ *     [92] P_2_9 [rad*1/s]: updated covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*1/s]: updated covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*1/s]: updated covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*1/s]: updated covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*1/s]: updated covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*1/s]: updated covariance entry: P_7_9
+ *     [98] P_8_9 [1*1/s]: updated covariance entry: P_8_9
+ *     [99] P_9_9 [1/s*1/s]: updated covariance entry: P_9_9
+ *   output 2 'innov' (3 entries; res[2]):
+ *     [0] x0_m [m]: innovation: axle centre P_o x
+ *     [1] y0_m [m]: innovation: axle centre P_o y
+ *     [2] phi_m [1]: innovation: heading (yaw), counter-clockwise from world x
+ *   output 3 'nis' (1 entries; res[3]):
+ *     [0] nis [1]: normalised innovation squared (chi-square with dim(y) degrees of freedom): nis
+ */
+int estimation_update_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_update_pose_checkout(void);
+void estimation_update_pose_release(int mem);
+void estimation_update_pose_incref(void);
+void estimation_update_pose_decref(void);
+casadi_int estimation_update_pose_n_in(void);
+casadi_int estimation_update_pose_n_out(void);
+casadi_real estimation_update_pose_default_in(casadi_int i);
+const char* estimation_update_pose_name_in(casadi_int i);
+const char* estimation_update_pose_name_out(casadi_int i);
+const casadi_int* estimation_update_pose_sparsity_in(casadi_int i);
+const casadi_int* estimation_update_pose_sparsity_out(casadi_int i);
+int estimation_update_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_update_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_update_pose_SZ_ARG 6
+#define estimation_update_pose_SZ_RES 4
+#define estimation_update_pose_SZ_IW 0
+#define estimation_update_pose_SZ_W 0
 void slipwmr_generated_casadi_version(int* major, int* minor, int* patch);
 int slipwmr_generated_casadi_int_size(void);
 int slipwmr_generated_casadi_real_size(void);
