@@ -454,8 +454,11 @@ def _emit_composed(composed: Sequence[Any], built: list[Any], funcs: dict[str, A
         def docs(port_name: str, labels: Sequence[str], cs: Any = cs,
                  known: dict[str, str] = known) -> list[str]:
             role = _COMPOSED_ROLES.get(port_name, f"{port_name} of {cs.name}")
-            return [f"{role}: {known[lab]}" if lab in known else f"{role}: {lab}"
-                    for lab in labels]
+            out = []
+            for lab in labels:  # q_<state>, r_<measurement>: the variance of that entry
+                key = lab if lab in known else lab.split("_", 1)[-1]
+                out.append(f"{role}: {known[key]}" if key in known else f"{role}: {lab}")
+            return out
 
         path = out_dir / f"{cs.name}.casadi"
         f.save(str(path))

@@ -40,7 +40,8 @@ def _edit_manifest(d: Path, edit: object) -> None:
 
 
 def _swap_m_and_I(m: dict) -> None:
-    for e in m["functions"].values():
+    """The issue's edit, on the function the reproduction loaded (model_full_rhs)."""
+    for e in (m["functions"]["model_full_rhs"],):
         for p in e["inputs"]:
             lab = p["labels"]
             if "m" in lab and "I" in lab:

@@ -2475,16 +2475,16 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 3 'q' (10 entries; arg[3]):
- *     [0] x0 [(m)^2*s]: process noise variance of: axle centre P_o x
- *     [1] y0 [(m)^2*s]: process noise variance of: axle centre P_o y
- *     [2] phi [(rad)^2*s]: process noise variance of: heading (yaw), counter-clockwise from world x
- *     [3] eta_dot [(m/s)^2*s]: process noise variance of: lateral speed of P_o (and of each wheel centre)
- *     [4] v1 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
- *     [5] v2 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [6] th1_dot [(rad/s)^2*s]: process noise variance of: wheel 1 spin rate (Wheel 1 is the right wheel)
- *     [7] th2_dot [(rad/s)^2*s]: process noise variance of: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [(1/s)^2*s]: process noise variance of: gyro bias
+ *     [0] q_x0 [(m)^2*s]: process noise variance of: axle centre P_o x
+ *     [1] q_y0 [(m)^2*s]: process noise variance of: axle centre P_o y
+ *     [2] q_phi [(rad)^2*s]: process noise variance of: heading (yaw), counter-clockwise from world x
+ *     [3] q_eta_dot [(m/s)^2*s]: process noise variance of: lateral speed of P_o (and of each wheel centre)
+ *     [4] q_v1 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] q_v2 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] q_th1_dot [(rad/s)^2*s]: process noise variance of: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] q_th2_dot [(rad/s)^2*s]: process noise variance of: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] q_mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
+ *     [9] q_b_g [(1/s)^2*s]: process noise variance of: gyro bias
  *   input 4 'p' (18 entries; arg[4]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
@@ -2757,8 +2757,8 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [0] acc_x [m/s^2]: measurement: accelerometer measurement model, body x: specific force at its mounting point
  *     [1] acc_y [m/s^2]: measurement: accelerometer measurement model, body y: specific force at its mounting point
  *   input 3 'r' (2 entries; arg[3]):
- *     [0] acc_x [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body x: specific force at its mounting point
- *     [1] acc_y [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body y: specific force at its mounting point
+ *     [0] r_acc_x [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body x: specific force at its mounting point
+ *     [1] r_acc_y [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body y: specific force at its mounting point
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -3037,8 +3037,8 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [0] w1 [1/s]: measurement: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
  *     [1] w2 [1/s]: measurement: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 3 'r' (2 entries; arg[3]):
- *     [0] w1 [(1/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
- *     [1] w2 [(1/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [0] r_w1 [(1/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] r_w2 [(1/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -3316,7 +3316,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *   input 2 'y' (1 entries; arg[2]):
  *     [0] gyro [1/s]: measurement: gyro measurement model: yaw rate + gyro bias
  *   input 3 'r' (1 entries; arg[3]):
- *     [0] gyro [(1/s)^2]: measurement noise variance of: gyro measurement model: yaw rate + gyro bias
+ *     [0] r_gyro [(1/s)^2]: measurement noise variance of: gyro measurement model: yaw rate + gyro bias
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -3595,9 +3595,9 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [1] y0_m [m]: measurement: axle centre P_o y
  *     [2] phi_m [1]: measurement: heading (yaw), counter-clockwise from world x
  *   input 3 'r' (3 entries; arg[3]):
- *     [0] x0_m [(m)^2]: measurement noise variance of: axle centre P_o x
- *     [1] y0_m [(m)^2]: measurement noise variance of: axle centre P_o y
- *     [2] phi_m [1]: measurement noise variance of: heading (yaw), counter-clockwise from world x
+ *     [0] r_x0_m [(m)^2]: measurement noise variance of: axle centre P_o x
+ *     [1] r_y0_m [(m)^2]: measurement noise variance of: axle centre P_o y
+ *     [2] r_phi_m [1]: measurement noise variance of: heading (yaw), counter-clockwise from world x
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
