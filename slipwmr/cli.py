@@ -27,7 +27,8 @@ from slipwmr.errors import (
 )
 
 #: modules that contribute a subcommand through add_parser/run
-COMMAND_MODULES = ("slipwmr.regulation", "slipwmr.turning", "slipwmr.reproduce")
+COMMAND_MODULES = ("slipwmr.regulation", "slipwmr.turning", "slipwmr.reproduce",
+                   "slipwmr.sweep.cli")
 
 EXIT_INVALID, EXIT_DIVERGED, EXIT_STALE, EXIT_OTHER = 2, 3, 4, 1
 
