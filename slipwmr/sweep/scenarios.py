@@ -396,6 +396,16 @@ def _concat(pieces: Sequence[tuple[float, Any]], meta_extra: Mapping[str, Any]) 
                      names=first.names, units=first.units, meta=meta, divergence=div)
 
 
+@cache
+def engine_has_stop() -> bool:
+    """Whether :func:`slipwmr.engine.simulate_batch` takes ``stop=`` (the engine contract)."""
+    import inspect
+
+    from slipwmr.engine import simulate_batch
+
+    return "stop" in inspect.signature(simulate_batch).parameters
+
+
 def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] | None,
                   P: Mapping[str, NDArray[np.float64]], t_final: float, dt: float,
                   substeps: int, record_every: int, bounds: Any,
@@ -403,11 +413,16 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
                   segment_s: float, n_threads: int) -> list[Any]:
     """Integrate a batch in segments; runs that ``stop`` (or diverge) are not continued.
 
-    Continuing from a segment's last row is exact: the rows are the states at sample
+    When the engine has the contract's ``simulate_batch(..., stop=)``, that does the
+    work in one call instead. Continuing from a segment's last row is exact: the rows are the states at sample
     instants, and the controller is re-evaluated at every sample anyway.
     """
     from slipwmr.engine import simulate_batch
 
+    if stop is not None and engine_has_stop():
+        return simulate_batch(loop, X0, XC0, dict(P), t_final, dt, substeps, record_every,
+                              bounds, on_divergence="truncate", progress=False,
+                              n_threads=n_threads, stop=stop)  # type: ignore[call-arg]
     n = X0.shape[0]
     row_dt = dt * record_every
     n_rows = int(round(t_final / row_dt))
