@@ -59,8 +59,9 @@ def roa_maps(ds: Any, path: Path) -> bool:
     norm = BoundaryNorm(np.arange(-0.5, len(names) + 0.5), len(names))
     x = ds["start.x0"].values
     y = ds["start.y0"].values
-    tmax = float(np.nanmax(ds["settle_time_s"].values)) if np.isfinite(
-        ds["settle_time_s"].values).any() else 1.0
+    stv = ds["settle_time_s"].values
+    tmin, tmax = ((float(np.nanmin(stv)), float(np.nanmax(stv))) if np.isfinite(stv).any()
+                  else (0.0, 1.0))
     im0 = im1 = None
     for k, h in enumerate(heads):
         sel = {} if h is None else {"start.phi0": k}
@@ -70,8 +71,8 @@ def roa_maps(ds: Any, path: Path) -> bool:
         st = sub["settle_time_s"].transpose("start.y0", "start.x0").values
         yw = sub["y10_w10"].transpose("start.y0", "start.x0").values
         im0 = axs[0, k].pcolormesh(x, y, oc, cmap=cmap, norm=norm, shading="nearest")
-        im1 = axs[1, k].pcolormesh(x, y, st, cmap="viridis", vmin=0, vmax=tmax,
-                                   shading="nearest")
+        im1 = axs[1, k].pcolormesh(x, y, st, cmap="viridis", vmin=tmin,
+                                   vmax=max(tmax, tmin + 1e-9), shading="nearest")
         for ax in axs[:, k]:
             if np.isfinite(yw).any() and len(x) > 1 and len(y) > 1:
                 ok = np.where(np.isfinite(yw), (yw >= 0).astype(float), np.nan)
