@@ -414,8 +414,9 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
     """Integrate a batch in segments; runs that ``stop`` (or diverge) are not continued.
 
     When the engine has the contract's ``simulate_batch(..., stop=)``, that does the
-    work in one call instead. Continuing from a segment's last row is exact: the rows are the states at sample
-    instants, and the controller is re-evaluated at every sample anyway.
+    work in one call instead. Continuing from a segment's last row is exact: the rows
+    are the states at sample instants, and the controller is re-evaluated at every
+    sample anyway.
     """
     from slipwmr.engine import simulate_batch
 
