@@ -237,3 +237,27 @@ def test_dask_local_cluster_equals_local(tmp_path: Path) -> None:
     assert s["workers"] == 2 and s["chunks_computed"] == 3
     _same(open_sweep(tmp_path / "local"), open_sweep(tmp_path / "dask"))
     assert (tmp_path / "dask" / "figures" / "vs_start_x0.png").is_file()
+
+
+def test_turning_mismatch_zero_error_is_nominal(tmp_path: Path) -> None:
+    base = {"scenario": "turn", "t_final": 1.0}
+    run(parse_spec({**base, "axes": {"tyre.mu": [0.4]}}), tmp_path / "n", figures=False)
+    run(parse_spec({**base, "axes": {"tyre.mu": [0.4], "mismatch.tyre.mu": [0.0, 0.3]}}),
+        tmp_path / "m", figures=False)
+    a, b = open_sweep(tmp_path / "n"), open_sweep(tmp_path / "m")
+    ref = a["radius_over_limit"].values[0]
+    got = b["radius_over_limit"].values[0]
+    assert got[0] == pytest.approx(ref, rel=1e-10)
+    assert abs(got[1] - ref) > 1e-3  # a more grippy plant than the controller assumes
+
+
+def test_random_design_has_run_dim(tmp_path: Path) -> None:
+    axes = {"start.x0": {"uniform": [-2.0, 2.0], "n": 3, "seed": 1},
+            "start.phi0": {"uniform": [0.5, 2.5], "n": 3, "seed": 2}}
+    spec = parse_spec(_reg(axes, 10.0, design="random"))
+    s = run(spec, tmp_path / "r")
+    ds = open_sweep(tmp_path / "r")
+    assert ds["outcome"].dims == ("run",) and s["runs"] == 3
+    np.testing.assert_array_equal(ds["start.x0"].values, spec.axes[0].values)
+    assert np.all(ds["outcome"].values >= 0)
+    assert (tmp_path / "r" / "figures" / "vs_start_phi0.png").is_file()
