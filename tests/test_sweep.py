@@ -155,8 +155,13 @@ def test_mismatch_zero_error_is_the_nominal_run(tmp_path: Path) -> None:
     assert abs(got[0] - ref) > 1e-6 and abs(got[2] - ref) > 1e-6  # the plant's mass matters
 
 
-def test_early_stop_against_full_horizon(tmp_path: Path) -> None:
+@pytest.mark.parametrize("engine_stop", [True, False], ids=["engine-stop", "segments"])
+def test_early_stop_against_full_horizon(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                         engine_stop: bool) -> None:
     """Same outcome; final errors both within the goal tolerance (1 cm, 0.01 rad)."""
+    from slipwmr.sweep import scenarios
+
+    monkeypatch.setattr(scenarios, "USE_ENGINE_STOP", engine_stop)
     axes = {"start.x0": [-2.0, 1.5], "start.y0": [-1.0, 1.0]}
     run(parse_spec(_reg(axes, 200.0)), tmp_path / "e", figures=False)
     run(parse_spec(_reg(axes, 200.0, stop={"enabled": False})), tmp_path / "f", figures=False)

@@ -356,7 +356,9 @@ def regulation_stop(loop: Any, hold_s: float, dt_row: float
     """
     from slipwmr.regulation import SETTLE_PHI_RAD, SETTLE_POS_M
 
-    names = [n for g in ("x", "xc", "u", "sig") for n in loop.labels[g]]
+    from slipwmr.results import GROUPS
+
+    names = [n for g in GROUPS for n in loop.labels.get(g, ())]
     ix, iy, ip = names.index("x0"), names.index("y0"), names.index("phi")
     k = int(math.ceil(hold_s / dt_row - 1e-9)) + 1
 
@@ -375,16 +377,16 @@ def regulation_stop(loop: Any, hold_s: float, dt_row: float
 
 def _concat(pieces: Sequence[tuple[float, Any]], meta_extra: Mapping[str, Any]) -> Any:
     """Join consecutive segment results (each starting at its offset) into one result."""
-    from slipwmr.results import Divergence, SimResult
+    from slipwmr.results import GROUPS, Divergence, SimResult
 
     first = pieces[0][1]
-    parts: dict[str, list[NDArray[np.float64]]] = {g: [] for g in ("t", "x", "xc", "u", "sig")}
+    parts: dict[str, list[NDArray[np.float64]]] = {g: [] for g in ("t", *GROUPS)}
     div = None
     wall = 0.0
     for n, (t0, r) in enumerate(pieces):
         s = 0 if n == 0 else 1  # the first row repeats the previous segment's last
         parts["t"].append(r.t[s:] + t0)
-        for g in ("x", "xc", "u", "sig"):
+        for g in GROUPS:
             parts[g].append(getattr(r, g)[s:])
         wall += float(r.meta.get("wall_time_s", 0.0))
         if r.divergence is not None:
@@ -392,8 +394,12 @@ def _concat(pieces: Sequence[tuple[float, Any]], meta_extra: Mapping[str, Any]) 
             div = Divergence(d.t + t0, d.state, d.reason)
     meta = dict(first.meta, wall_time_s=wall, **meta_extra)
     return SimResult(t=np.concatenate(parts["t"]),
-                     **{g: np.concatenate(parts[g]) for g in ("x", "xc", "u", "sig")},
+                     **{g: np.concatenate(parts[g]) for g in GROUPS},
                      names=first.names, units=first.units, meta=meta, divergence=div)
+
+
+USE_ENGINE_STOP = True
+"""Use the engine's ``stop=`` when it has it (else: segments of ``segment_s``)."""
 
 
 @cache
@@ -419,8 +425,9 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
     sample anyway.
     """
     from slipwmr.engine import simulate_batch
+    from slipwmr.results import GROUPS
 
-    if stop is not None and engine_has_stop():
+    if stop is not None and USE_ENGINE_STOP and engine_has_stop():
         return simulate_batch(loop, X0, XC0, dict(P), t_final, dt, substeps, record_every,
                               bounds, on_divergence="truncate", progress=False,
                               n_threads=n_threads, stop=stop)  # type: ignore[call-arg]
@@ -456,7 +463,7 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
                     XC[i] = z[loop.nx:]
         if stop is not None and live and done_rows < n_rows:
             sel = [active[j] for j in live]
-            hist = np.stack([np.concatenate([np.hstack([p.x, p.xc, p.u, p.sig])[s:]
+            hist = np.stack([np.concatenate([np.hstack([getattr(p, g) for g in GROUPS])[s:]
                                              for s, (_, p) in ((0 if m == 0 else 1, q)
                                                                for m, q in enumerate(pieces[i]))])
                              for i in sel])
