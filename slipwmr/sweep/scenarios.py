@@ -5,9 +5,9 @@ groups the runs by compiled configuration. :func:`compute_chunk` takes a plain,
 picklable payload (so a Dask worker can run it) and returns one array per metric.
 
 Mismatch loops: the controller reads ``p_model``, the plant (and the recorded forces)
-read ``p``. Until the scenarios' own ``_loop(..., mismatch=True)`` exist, they are
-built here from the same generated functions (:func:`regulation_loop`,
-:func:`turning_loop`).
+read ``p``. The scenarios' own ``_loop(..., mismatch=True)`` are used when they have
+one; otherwise the loops are built here from the same generated functions
+(:func:`regulation_loop`, :func:`turning_loop`).
 """
 
 from __future__ import annotations
@@ -67,6 +67,12 @@ def _renamed(f: Any, old: str, new: str) -> Any:
     return ca.Function(f"{f.name()}_{new}", syms, outs, names, list(f.name_out()))
 
 
+def _takes_mismatch(f: Any) -> bool:
+    import inspect
+
+    return "mismatch" in inspect.signature(f).parameters
+
+
 @cache
 def regulation_loop(law: str, mismatch: bool) -> Any:
     """The regulation loop of ``law``; with ``mismatch`` the law reads ``p_model``.
@@ -77,6 +83,8 @@ def regulation_loop(law: str, mismatch: bool) -> Any:
 
     if not mismatch:
         return R._loop(law)
+    if _takes_mismatch(R._loop):  # the scenario's own mismatch loop (helper B's)
+        return R._loop(law, mismatch=True)
     import casadi as ca
 
     from slipwmr import generated as gen
@@ -116,6 +124,8 @@ def turning_loop(controller: str, mismatch: bool) -> Any:
 
     if not mismatch:
         return T._loop(controller)
+    if _takes_mismatch(T._loop):  # the scenario's own mismatch loop (helper C's)
+        return T._loop(controller, mismatch=True)
     from slipwmr import generated as gen
     from slipwmr.engine import ClosedLoop
 
