@@ -124,8 +124,9 @@ def test_chunks_cover_every_run_once() -> None:
 def test_sweep_matches_single_runs_and_refuses_z3_zero(tmp_path: Path) -> None:
     from slipwmr import regulation as R
 
+    # the derived law (no pre-manoeuvre) refuses phi0 = 0: z3 = 0 in the sigma-process
     spec = parse_spec(_reg({"start.x0": [-2.0, 1.0], "start.phi0": [0.0, 1.2]},
-                           stop={"enabled": False}))
+                           stop={"enabled": False}, law="derived"))
     s = run(spec, tmp_path / "o", figures=False)
     ds = open_sweep(tmp_path / "o")
     names = outcome_names(ds)
@@ -133,7 +134,7 @@ def test_sweep_matches_single_runs_and_refuses_z3_zero(tmp_path: Path) -> None:
     assert ds["outcome"].values[0, 0] == names.index("refused")
     setup = R.Setup(sim=R.RegulationSim(t_final=20.0))
     for i, x0 in enumerate([-2.0, 1.0]):
-        m = R.simulate_regulation("corrected", R.Start(x0, -1.0, 1.2), setup).metrics
+        m = R.simulate_regulation("derived", R.Start(x0, -1.0, 1.2), setup).metrics
         for k in ("final_position_error_m", "final_heading_error_rad", "max_wheel_speed_rad_s",
                   "max_abs_slip_ratio", "y10_w10"):
             assert ds[k].values[i, 1] == pytest.approx(m[k], rel=1e-12, abs=1e-15), k

@@ -213,6 +213,11 @@ def plan_regulation(spec: SweepSpec) -> list[RunPlan]:
     gname = "gains_b" if law == "baseline" else "gains"
     gfun = "regulation_baseline" if law == "baseline" else f"regulation_control_{law}"
     glabels = gen.describe(gfun).input(gname).labels
+    # the fast path needs every label to be a field of the sections (else param_vectors)
+    fields_ = {*vars(base.robot), *vars(base.traction),
+               *vars(base.baseline if law == "baseline" else base.gains)}
+    fast = set(plabels) | set(glabels) <= fields_ and set(
+        R.param_vectors(base, law)) == {"p", gname}
     out = []
     for i in range(spec.n_runs):
         values = spec.run_values(i)
@@ -237,14 +242,20 @@ def plan_regulation(spec: SweepSpec) -> list[RunPlan]:
             continue
         key = ("regulate", law, mismatch, R.auto_substeps(plant, law), sim.dt,
                sim.record_every, sim.t_final)
-        vals = {**{k: float(v) for k, v in vars(plant.robot).items()},
-                **{k: float(v) for k, v in vars(plant.traction).items()}}
-        p = np.array([vals[n] for n in plabels])
-        gsrc = model.baseline if law == "baseline" else model.gains
-        params = {"p": p, gname: np.array([float(getattr(gsrc, n)) for n in glabels])}
+        if fast:  # the two vectors by label (what param_vectors does, without its look-ups)
+            vals = {**{k: float(v) for k, v in vars(plant.robot).items()},
+                    **{k: float(v) for k, v in vars(plant.traction).items()}}
+            gsrc = model.baseline if law == "baseline" else model.gains
+            params = {"p": np.array([vals[n] for n in plabels]),
+                      gname: np.array([float(getattr(gsrc, n)) for n in glabels])}
+            pm = np.array([float({**vars(model.robot), **vars(model.traction)}[n])
+                           for n in plabels])
+        else:
+            params = {k: np.asarray(v, float) for k, v in R.param_vectors(model, law).items()}
+            pm = params["p"]
+            params["p"] = np.asarray(R.param_vectors(plant, law)["p"], float)
         if mismatch:
-            mv = {**vars(model.robot), **vars(model.traction)}
-            params["p_model"] = np.array([float(mv[n]) for n in plabels])
+            params["p_model"] = pm
         out.append(RunPlan(key, start.state(), None, params, (model, start)))
     return out
 
@@ -257,17 +268,29 @@ def _peaks(tyre: Any, robot: Any) -> Any:
 
 
 def _turn_base(spec: SweepSpec) -> tuple[Any, Any, dict[str, Any] | None, Any, Any]:
+    from slipwmr import params as PR
     from slipwmr import turning as T
-    from slipwmr.params import override
 
-    robot, tyre, gains, refs, sim_over = T._from_toml(spec.params, None)
-    sim = override(T.TurningSim(t_final=spec.t_final), sim_over, "sim")
+    if hasattr(PR, "load_config"):  # one parameter file reader for every command
+        cfg = PR.load_config(spec.params)
+        sim = _apply(cfg.turning_sim, {"t_final": spec.t_final}, "sim", "t_final")
+        return (cfg.robot, cfg.tyre, dict(cfg.turning_overrides) or None, cfg.references,
+                sim)
+    robot, tyre, _gains, refs, sim_over = T._from_toml(spec.params, None)
+    sim = PR.override(T.TurningSim(t_final=spec.t_final), sim_over, "sim")
     gains_over = None
     if spec.params is not None:
-        from slipwmr.params import load_toml
-
-        gains_over = load_toml(spec.params).get("turning")
+        gains_over = PR.load_toml(spec.params).get("turning")
     return robot, tyre, gains_over, refs, sim
+
+
+def _p_full(tyre: Any, robot: Any) -> dict[str, float]:
+    """``model_full_rhs``'s ``p`` by label."""
+    from slipwmr import params as PR
+
+    if hasattr(PR, "full_plant_params"):
+        return dict(PR.full_plant_params(robot, tyre))
+    return dict(tyre.p_full(robot))
 
 
 def plan_turning(spec: SweepSpec) -> list[RunPlan]:
@@ -275,7 +298,10 @@ def plan_turning(spec: SweepSpec) -> list[RunPlan]:
     from slipwmr import turning as T
     from slipwmr.params import override, require
 
+    from slipwmr import generated as gen
+
     robot0, tyre0, gains_over, refs0, sim0 = _turn_base(spec)
+    labels = tuple(gen.describe("model_full_rhs").input("p").labels)
     mismatch = any(a.mismatch for a in spec.axes)
     ctl = spec.law
     out = []
@@ -302,9 +328,8 @@ def plan_turning(spec: SweepSpec) -> list[RunPlan]:
             raise InvalidParameterError(f"sweep spec: {exc} (at {ctx})") from None
         p_robot = _mismatch_apply(robot, mis.get("robot", {}), "robot", ctx)
         p_tyre = _mismatch_apply(tyre, mis.get("tyre", {}), "tyre", ctx)
-        p_truth = p_tyre.p_full(p_robot)
-        p_model = tyre.p_full(robot)
-        labels = list(p_truth)  # model_full_rhs order is checked against the loop below
+        p_truth = _p_full(p_tyre, p_robot)
+        p_model = _p_full(tyre, robot)
         params = {"p": np.array([p_truth[n] for n in labels]),
                   "gains": np.array(gains.vector(speed), float)}
         if mismatch:
@@ -319,7 +344,7 @@ def plan_turning(spec: SweepSpec) -> list[RunPlan]:
         x0 = np.array([0.0, 0.0, 0.0, 0.0, speed, speed, w0, w0])
         key = ("turn", ctl, mismatch, int(sim.substeps), sim.dt, int(sim.record_every),
                sim.t_final)
-        ctx_run = (p_tyre, p_robot, _peaks(p_tyre, p_robot), speed, sim, tuple(labels))
+        ctx_run = (p_tyre, p_robot, _peaks(p_tyre, p_robot), speed, sim, labels)
         out.append(RunPlan(key, x0, np.zeros(3), params, ctx_run))
     return out
 
@@ -446,7 +471,10 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
     n_rows = int(round(t_final / row_dt))
     seg_rows = n_rows if stop is None else max(1, min(n_rows, int(round(segment_s / row_dt))))
     X = X0.copy()
-    XC = None if XC0 is None or XC0.shape[1] == 0 else XC0.copy()
+    nxc, nxd = loop.nxc, int(getattr(loop, "nxd", 0))
+    XC = (None if nxc == 0 else np.zeros((n, nxc)) if XC0 is None or XC0.shape[1] == 0
+          else XC0.copy())
+    XD = None if nxd == 0 else np.zeros((n, nxd))  # the engine's default xd0
     pieces: list[list[tuple[float, Any]]] = [[] for _ in range(n)]
     active = np.arange(n)
     done_rows = 0
@@ -454,10 +482,11 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
     while active.size and done_rows < n_rows:
         rows = min(seg_rows, n_rows - done_rows)
         t0 = done_rows * row_dt
+        kw: dict[str, Any] = {} if XD is None else {"xd0": XD[active]}
         res = simulate_batch(loop, X[active], None if XC is None else XC[active],
                              {k: v[active] for k, v in P.items()}, rows * row_dt, dt,
                              substeps, record_every, bounds, on_divergence="truncate",
-                             progress=False, n_threads=n_threads)
+                             progress=False, n_threads=n_threads, **kw)
         done_rows += rows
         finished = np.zeros(active.size, bool)
         live = []
@@ -467,10 +496,11 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
                 finished[j] = True
             else:
                 live.append(j)
-                z = np.concatenate([r.x[-1], r.xc[-1]])
-                X[i] = z[: loop.nx]
+                X[i] = r.x[-1]
                 if XC is not None:
-                    XC[i] = z[loop.nx:]
+                    XC[i] = r.xc[-1]
+                if XD is not None:
+                    XD[i] = r.xd[-1]
         if stop is not None and live and done_rows < n_rows:
             sel = [active[j] for j in live]
             hist = np.stack([np.concatenate([np.hstack([getattr(p, g) for g in GROUPS])[s:]
@@ -544,7 +574,7 @@ def _compute_turning(pl: Mapping[str, Any], n_threads: int) -> dict[str, NDArray
             raise InvalidParameterError(f"turning loop p labels {loop.param_labels['p']} "
                                         f"differ from TyreParams.p_full's {labels}")
         res = run_segmented(loop, g["x0"], g["xc0"], g["params"], t_final, dt, sub, rec,
-                            None, None, t_final, n_threads)
+                            getattr(T, "BOUNDS", None), None, t_final, n_threads)
         for j, r, (tyre, robot, peaks, speed, sim, _) in zip(g["index"], res, g["ctx"],
                                                               strict=True):
             if r.divergence is not None or len(r.t) < 4:
