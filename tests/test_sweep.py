@@ -267,3 +267,21 @@ def test_random_design_has_run_dim(tmp_path: Path) -> None:
     np.testing.assert_array_equal(ds["start.x0"].values, spec.axes[0].values)
     assert np.all(ds["outcome"].values >= 0)
     assert (tmp_path / "r" / "figures" / "vs_start_phi0.png").is_file()
+
+
+@pytest.mark.slow
+def test_reproduce_full_small(tmp_path: Path) -> None:
+    """The --full sweeps end to end at toy sizes; the section states the computed counts."""
+    from slipwmr.sweep.reproduce import describe, reproduce_full
+
+    res = reproduce_full(tmp_path, note=lambda _m: None, n_xy=2, n_heading=2, n_turn=2,
+                         n_mismatch=2, n_joint=2, t_final=5.0, turn_t_final=0.5)
+    assert set(res["roa"]) == {"derived", "corrected", "baseline"}
+    for r in res["roa"].values():
+        assert r["runs"] == 8 and sum(r["counts"].values()) == 8
+    assert res["turning"]["runs"] == 4 and len(res["mismatch"]) == 5
+    text = describe(res)
+    c = res["roa"]["corrected"]["counts"]
+    assert f"{c['reached']} reach the goal" in text
+    assert (tmp_path / "roa_corrected" / "figures" / "region_of_attraction.png").is_file()
+    assert (tmp_path / "summary.json").is_file()

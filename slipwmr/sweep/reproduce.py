@@ -78,6 +78,7 @@ def _roa_summary(ds: Any) -> dict[str, Any]:
               | {"outcome": names[int(oc[tuple(idx)])]} for idx in miss[:50]]
     st = np.asarray(ds["settle_time_s"].values)
     return {"counts": _counts(ds), "runs": int(oc.size),
+            "dims": {d: int(ds.sizes[d]) for d in dims},
             "inside_paper_condition": int(inside.sum()),
             "reached_inside_condition": int((inside & reached).sum()),
             "reached_outside_condition": int(((ipc == 0) & reached).sum()),
@@ -123,12 +124,16 @@ def _mismatch_summary(ds: Any, axis: str | None) -> dict[str, Any]:
     return out
 
 
-def reproduce_full(out: str | Path, note: Callable[[str], None] | None = None
+def reproduce_full(out: str | Path, note: Callable[[str], None] | None = None, *,
+                   n_xy: int = 25, n_heading: int = 8, n_turn: int = 12, n_mismatch: int = 9,
+                   n_joint: int = 200, t_final: float = 200.0, turn_t_final: float = 10.0
                    ) -> dict[str, Any]:
     """Run the ``--full`` sweeps into ``out/`` and return their computed summaries.
 
     Writes ``out/roa_<law>/``, ``out/turning_map/``, ``out/mismatch_<param>/`` (each a
-    sweep folder) and ``out/summary.json`` (the returned dict).
+    sweep folder) and ``out/summary.json`` (the returned dict; :func:`describe` turns it
+    into a report section). An interrupted call continues where it stopped. The sizes
+    default to the issue's; smaller ones are for tests.
     """
     say = note or print
     out = Path(out)
@@ -136,7 +141,7 @@ def reproduce_full(out: str | Path, note: Callable[[str], None] | None = None
     res: dict[str, Any] = {"roa": {}, "mismatch": {}}
     for law in ROA_LAWS:
         d = out / f"roa_{law}"
-        s = run(parse_spec(roa_spec(law)), d, resume=(d / "sweep.zarr").exists(), note=say)
+        s = run(parse_spec(roa_spec(law, n_xy, n_heading, t_final=t_final)), d, resume=(d / "sweep.zarr").exists(), note=say)
         ds = open_sweep(d)
         res["roa"][law] = {**_roa_summary(ds), "wall_time_s": s["wall_time_s"],
                            "runs_per_s": s["runs_per_s"]}
@@ -145,12 +150,12 @@ def reproduce_full(out: str | Path, note: Callable[[str], None] | None = None
         say(f"roa {law}: {r['counts']}; inside the paper's condition "
             f"{r['reached_inside_condition']}/{r['inside_paper_condition']} reached")
     d = out / "turning_map"
-    s = run(parse_spec(turning_spec()), d, resume=(d / "sweep.zarr").exists(), note=say)
+    s = run(parse_spec(turning_spec(n_turn, turn_t_final)), d, resume=(d / "sweep.zarr").exists(), note=say)
     ds = open_sweep(d)
     res["turning"] = {**_turn_summary(ds), "wall_time_s": s["wall_time_s"]}
     ds.close()
     say(f"turning map: {res['turning']['counts']}")
-    for name, sp in mismatch_specs().items():
+    for name, sp in mismatch_specs(n_mismatch, n_joint, t_final=t_final).items():
         d = out / f"mismatch_{name}"
         s = run(parse_spec(sp), d, resume=(d / "sweep.zarr").exists(), note=say)
         ds = open_sweep(d)
@@ -164,3 +169,42 @@ def reproduce_full(out: str | Path, note: Callable[[str], None] | None = None
     tmp.write_text(json.dumps(res, indent=2, sort_keys=True, default=str) + "\n")
     tmp.replace(out / "summary.json")
     return res
+
+
+def describe(res: dict[str, Any]) -> str:
+    """A report section (Markdown) stating what the ``--full`` maps show, from ``res``."""
+    lines = ["## Sweeps: regions of attraction, turning map, mismatch", ""]
+    for law, r in res["roa"].items():
+        c = r["counts"]
+        lines.append(
+            f"- **{law}**, {r['runs']} starts ({' x '.join(map(str, r['dims'].values()))} "
+            f"over x0, y0 on +-3 m and heading): "
+            f"{c.get('reached', 0)} reach the goal (1 cm, 0.01 rad), "
+            f"{c.get('ended_elsewhere', 0)} end elsewhere, {c.get('diverged', 0)} diverge, "
+            f"{c.get('refused', 0)} are refused. Inside the paper's condition y10 w10 >= 0: "
+            f"{r['reached_inside_condition']} of {r['inside_paper_condition']} reach the goal"
+            f"; outside it {r['reached_outside_condition']} of {r['outside_condition']}."
+            + (f" Median settle time {r['median_settle_time_s']:.1f} s." if
+               r["median_settle_time_s"] is not None else ""))
+        if law == "corrected" and r["inside_condition_not_reached_count"]:
+            lines.append(f"  Starts inside the condition that do not reach the goal "
+                         f"({r['inside_condition_not_reached_count']}, first ones): "
+                         + "; ".join(f"({m['start.x0']:.2f}, {m['start.y0']:.2f}, "
+                                     f"{m['start.phi0']:.2f}) {m['outcome']}"
+                                     for m in r["inside_condition_not_reached"][:10]))
+    t = res["turning"]
+    lines.append(f"- **turning map** (mu in [0.2, 1.0] x v in [0.5, 4] m/s, {t['runs']} runs): "
+                 f"{t['counts'].get('held', 0)} meet every bar of Sec. 4.2; radius / limit "
+                 f"{t['radius_over_limit_range'][0]:.3f} ... {t['radius_over_limit_range'][1]:.3f}"
+                 f", |F3| / peak {t['f3_steady_over_peak_range'][0]:.3f} ... "
+                 f"{t['f3_steady_over_peak_range'][1]:.3f}.")
+    for name, m in res["mismatch"].items():
+        what = ("all four together (200 seeded draws)" if name == "joint"
+                else f"plant {name.replace('_', '.', 1)} off by -40 ... +40 %")
+        rng = m.get("reached_error_range")
+        lines.append(f"- **mismatch**, {what}: {100 * m['success_rate']:.0f} % reach the goal"
+                     + (f" (reached for errors {100 * rng[0]:+.0f} ... {100 * rng[1]:+.0f} %)"
+                        if rng else "") + ".")
+    lines.append("")
+    lines.append(f"Wall time of the sweeps: {res['wall_time_s']:.0f} s.")
+    return "\n".join(lines) + "\n"
