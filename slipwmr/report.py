@@ -176,6 +176,21 @@ CAPTIONS: dict[str, FigureInfo] = {
         "angle, and a pure-rolling command asking for 0.8 x the limit radius",
         "whether the ESC path and force match the regulator that knows the optimum, and "
         "how far pure rolling slides wide"),
+    "region_of_attraction": FigureInfo(
+        "Region of attraction of a regulation law (slipwmr sweep): outcome and settle time "
+        "of every start of the x0-y0 grid, one panel per heading; hatched: outside the "
+        "paper's condition y10 w10 >= 0",
+        "which starts reach the goal (and how fast) inside and outside the paper's condition"),
+    "turning_map": FigureInfo(
+        "Turning over grounds and speeds (slipwmr sweep): steady radius / tyre limit and "
+        "|F3| / peak on the mu x v grid",
+        "where the radius leaves 1 and |F3| drops below the peak"),
+    **{f"vs_{axis}": FigureInfo(
+        f"Sweep outcome against {axis.replace('_', '.', 1).replace('mismatch.', 'plant error in ')}"
+        ": success rate and the key metric", "how the success rate changes along the axis")
+       for axis in ("start_x0", "start_y0", "start_phi0", "turning_speed", "tyre_mu",
+                    "mismatch_robot_m", "mismatch_robot_I", "mismatch_traction_alpha",
+                    "mismatch_traction_beta")},
     "anim_regulation": FigureInfo(
         "Animation (slipwmr animate) of the Sec. 4.1 run with the corrected law: top view "
         "and a close-up that follows the robot, wheel velocities with the lateral slip "
@@ -363,6 +378,63 @@ def phase_claims(long_run: Metrics | None, small_heading: Metrics | None) -> lis
             else FAILS,
             evidence="regulation.phase_runs(); regulation_phase_criteria", part="regulation",
             figures=fig))
+    return rows
+
+
+def sweep_claims(res: Metrics) -> list[Claim]:
+    """Claims of ``reproduce --full``'s sweeps (``slipwmr.sweep.reproduce_full``; ours).
+
+    Args:
+        res: the summary :func:`slipwmr.sweep.reproduce.reproduce_full` returns (also in
+            ``sweeps/summary.json``).
+    """
+    rows = []
+    roa = res.get("roa", {})
+    if roa:
+        parts = []
+        for law, r in roa.items():
+            c = r["counts"]
+            parts.append(f"{law}: {c.get('reached', 0)} of {r['runs']} reach the goal, "
+                         f"{r['reached_inside_condition']} of {r['inside_paper_condition']} "
+                         "inside y10 w10 >= 0")
+        cor = roa.get("corrected")
+        ok = cor is not None and cor["reached_inside_condition"] == cor["inside_paper_condition"]
+        rows.append(Claim(
+            claim="(ours) The corrected law reaches the goal from every start inside the "
+                  "paper's condition y10 w10 >= 0 (pose grid on +-3 m, all headings)",
+            section="3.1 (condition after Eq. 51), beyond the paper",
+            result="; ".join(parts), verdict=HOLDS if ok else FAILS,
+            evidence="sweeps/roa_<law>/sweep.zarr, sweeps/summary.json", part="sweeps",
+            figures=tuple(f"sweeps/roa_{law}/figures/region_of_attraction.png"
+                          for law in roa)))
+    t = res.get("turning")
+    if t:
+        held = t["counts"].get("held", 0)
+        rows.append(Claim(
+            claim="(ours) The ESC turn holds |F3| at the peak and the radius at the limit on "
+                  "every ground and speed of mu in [0.2, 1.0] x v in [0.5, 4] m/s",
+            section="3.2, 4.2, beyond the paper",
+            result=f"{held} of {t['runs']} runs meet every bar of Sec. 4.2; radius / limit "
+                   f"{_fmt(t['radius_over_limit_range'][0])} ... "
+                   f"{_fmt(t['radius_over_limit_range'][1])}; missed at "
+                   + (", ".join(f"(mu {_fmt(m['tyre.mu'])}, v {_fmt(m['turning.speed'])})"
+                                for m in t.get("missed_bars_at", [])[:8]) or "none"),
+            verdict=HOLDS if held == t["runs"] else FAILS,
+            evidence="sweeps/turning_map/sweep.zarr", part="sweeps",
+            figures=("sweeps/turning_map/figures/turning_map.png",)))
+    mis = res.get("mismatch", {})
+    if mis:
+        worst = min(m["success_rate"] for m in mis.values())
+        rows.append(Claim(
+            claim="(ours) The corrected law still parks when the plant's mass, inertia and "
+                  "traction coefficients are off by up to +-40 % from the controller's",
+            section="beyond the paper",
+            result="; ".join(f"{k}: {100 * m['success_rate']:.0f} % reach the goal"
+                             for k, m in mis.items()),
+            verdict=HOLDS if worst == 1.0 else FAILS,
+            evidence="sweeps/mismatch_<parameter>/sweep.zarr", part="sweeps",
+            figures=tuple(f"sweeps/mismatch_{k}/figures/vs_mismatch_{k}.png"
+                          for k in mis if k != "joint")))
     return rows
 
 

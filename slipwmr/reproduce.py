@@ -80,7 +80,7 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
 def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, Any]:
     from slipwmr import regulation, turning
 
-    prog = progress or _Progress(5)
+    prog = progress or _Progress(6 if full else 5)
     prog.start("paper check (generated/paper_check.json)")
     items = paper_check()
     errata = [i for i in items if i["verdict"] != "holds"]
@@ -91,13 +91,20 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
     reg = regulation.reproduce(out / "regulation", note, grid=full)
     prog.start("turning, Sec. 4.2, with references")
     turn = turning.reproduce(out / "turning", note)
+    sweeps = None
+    if full:
+        from slipwmr.sweep import reproduce_full
+
+        prog.start("sweeps (--full): regions of attraction, turning map, mismatch")
+        sweeps = reproduce_full(out / "sweeps", note)
     prog.start("animations (slipwmr animate), one per scenario")
     animate.reproduce(out, reg["default_law"], note)
     prog.start("report")
     rows = [*report.paper_check_claim(items),
             *report.regulation_claims(reg["by_law"], reg["default_law"], reg.get("grid")),
             *report.phase_claims(reg.get("long_run"), reg.get("small_heading")),
-            *report.turning_claims(turn["main"], turn.get("grid"), turn.get("speed_law_paper"))]
+            *report.turning_claims(turn["main"], turn.get("grid"), turn.get("speed_law_paper")),
+            *(report.sweep_claims(sweeps) if sweeps is not None else [])]
     figures = report.figure_files(out)
     md, page = report.write(out, rows, figures, errata)
     (out / "claims.json").write_text(json.dumps([r.__dict__ for r in rows], indent=2) + "\n")
@@ -114,7 +121,10 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("reproduce", help="reproduce the paper's figures and metrics, and report")
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     p.add_argument("--full", action="store_true",
-                   help="also run the regulation grid of 192 starts (regulation/grid.json)")
+                   help="also run the regulation grid of 192 starts (regulation/grid.json) and "
+                        "the sweeps (sweeps/: regions of attraction of three laws on "
+                        "25 x 25 x 8 poses, the 12 x 12 turning map, the +-40 %% mismatch "
+                        "sweeps; about an hour on 2 cores)")
     p.set_defaults(func=run)
 
 
