@@ -63,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
     rows: list[tuple[str, float, str]] = []
     res: dict[str, Any] = {"runs": spec.n_runs, "t_final_s": args.t_final, "cores": cores}
-    say = (lambda _m: None)
+    def say(_m: str) -> None:
+        return None
     try:
         # compile once (not part of any row)
         starts = [R.Start(**{k.split(".")[1]: v for k, v in spec.run_values(i).items()})

@@ -39,8 +39,8 @@ import numpy as np
 import sympy as sp
 
 from derive.spec import FunctionSpec
-from slipwmr.generated import seal
 from derive.to_casadi import heads, translate
+from slipwmr.generated import seal
 
 MANIFEST = "manifest.json"
 README = "README.md"

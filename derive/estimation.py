@@ -209,8 +209,8 @@ def emit_composed() -> list[ComposedSpec]:
     tau = (("tau1", "tau2"), ("N*m", "N*m"))
     out = [ComposedSpec(
         "estimation_predict", build_predict,
-        (("x", xs, xu), ("P", pl, pun), ("tau", *tau), ("q", tuple(f"q_{lab}" for lab in xs), q_units), ("p", ps, pu),
-         ("dt", ("dt",), ("s",))),
+        (("x", xs, xu), ("P", pl, pun), ("tau", *tau),
+         ("q", tuple(f"q_{lab}" for lab in xs), q_units), ("p", ps, pu), ("dt", ("dt",), ("s",))),
         (("x_pred", xs, xu), ("P_pred", pl, pun)), ("estimation_process",),
         ("1b", "2", "6", "10", "11"), build_predict,
         notes="ours: RK4 step + covariance by algorithmic differentiation (ca.jacobian)")]
@@ -218,8 +218,8 @@ def emit_composed() -> list[ComposedSpec]:
         r_units = tuple(f"({v})^2" if v != "1" else "1" for v in units)
         out.append(ComposedSpec(
             f"estimation_update_{name}", build_update(name),
-            (("x", xs, xu), ("P", pl, pun), ("y", labels, units), ("r", tuple(f"r_{lab}" for lab in labels), r_units),
-             ("tau", *tau), ("p", ps, pu)),
+            (("x", xs, xu), ("P", pl, pun), ("y", labels, units),
+             ("r", tuple(f"r_{lab}" for lab in labels), r_units), ("tau", *tau), ("p", ps, pu)),
             (("x_upd", xs, xu), ("P_upd", pl, pun), ("innov", labels, units),
              ("nis", ("nis",), ("1",))),
             (f"estimation_h_{name}",), (), build_update,

@@ -176,10 +176,10 @@ def _runtime_names() -> tuple[tuple[str, int, str, str, str], ...]:
             continue
         where = _enclosing(tree)
         tables: dict[str, list[str]] = {}  # module-level tables of names, e.g. CONTROLLERS
-        for node in tree.body:
-            targets = (node.targets if isinstance(node, ast.Assign) else [node.target]
-                       if isinstance(node, ast.AnnAssign) and node.value is not None else [])
-            strings = [c.value for c in ast.walk(node) if isinstance(c, ast.Constant)
+        for stmt in tree.body:
+            targets = (stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
+                       if isinstance(stmt, ast.AnnAssign) and stmt.value is not None else [])
+            strings = [c.value for c in ast.walk(stmt) if isinstance(c, ast.Constant)
                        and isinstance(c.value, str) and re.fullmatch(r"[a-z0-9_]+", c.value)]
             for t in targets:
                 if isinstance(t, ast.Name) and strings:

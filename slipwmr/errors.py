@@ -36,17 +36,6 @@ class InvalidParameterError(SlipwmrError, ValueError):
     """A parameter value is outside its physical or documented range."""
 
 
-class UnknownFunctionError(StaleGeneratedError, KeyError):
-    """A function name that ``generated/manifest.json`` does not list (a user's typo).
-
-    A :class:`StaleGeneratedError` (cause ``"unknown function"``) for callers that catch
-    that, but the CLI maps it to exit 2 (invalid input), not 4 (stale ``generated/``).
-    """
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0]) if self.args else ""
-
-
 class SingularStateError(SlipwmrError, ArithmeticError):
     """A state lies on a singular set of a law (e.g. zero wheel speed, ``z3 = 0``)."""
 

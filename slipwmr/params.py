@@ -78,7 +78,7 @@ def check_finite(obj: object) -> None:
                 "(larger values overflow the quantities derived from it)")
 
 
-def require(cond: bool, name: str, value: float, rule: str) -> None:
+def require(cond: bool, name: str, value: object, rule: str) -> None:
     """Raise :class:`InvalidParameterError` naming ``name``, ``value``, ``rule`` unless ``cond``."""
     if not cond:
         raise InvalidParameterError(f"{name} = {fmt(value)}: {rule}")

@@ -65,12 +65,14 @@ from slipwmr.errors import DivergenceError, InvalidParameterError, SingularState
 from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
 from slipwmr.params import (  # the dataclasses live in params; re-exported from here
     BaselineGains as BaselineGains,
-    LinearTraction as LinearTraction,
-    RegulationGains as RegulationGains,
-    RegulationSim as RegulationSim,
-    RobotParams as RobotParams,
-    Setup as Setup,
-    Start as Start,
+)
+from slipwmr.params import LinearTraction as LinearTraction
+from slipwmr.params import RegulationGains as RegulationGains
+from slipwmr.params import RegulationSim as RegulationSim
+from slipwmr.params import RobotParams as RobotParams
+from slipwmr.params import Setup as Setup
+from slipwmr.params import Start as Start
+from slipwmr.params import (
     check_work,
     fmt,
     load_config,

@@ -93,10 +93,10 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
     turn = turning.reproduce(out / "turning", note)
     sweeps = None
     if full:
-        from slipwmr.sweep import reproduce_full
+        from slipwmr.sweep import reproduce as sweep_reproduce
 
         prog.start("sweeps (--full): regions of attraction, turning map, mismatch")
-        sweeps = reproduce_full(out / "sweeps", note)
+        sweeps = sweep_reproduce.reproduce_full(out / "sweeps", note)
     prog.start("animations (slipwmr animate), one per scenario")
     animate.reproduce(out, reg["default_law"], note)
     prog.start("report")

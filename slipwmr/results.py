@@ -181,7 +181,7 @@ class SimResult:
         return SimResult(
             t=self.t[index], x=self.x[index], xc=self.xc[index], u=self.u[index],
             sig=self.sig[index], names=self.names, units=self.units, meta=self.meta,
-            divergence=self.divergence, xd=self.xd[index],
+            divergence=self.divergence, xd=None if self.xd is None else self.xd[index],
         )
 
     # ---- files -------------------------------------------------------------------

@@ -429,7 +429,9 @@ def run_python_loop(
     if x.size != stepper.nx:
         raise InvalidParameterError(f"x0 has {x.size} entries, the plant {stepper.nx}")
     P = stepper.p.copy() if params is None else stepper.pack(params)
-    sig_f, sig_labels, sig_units = None, [], []
+    sig_f: Any = None
+    sig_labels: list[str] = []
+    sig_units: list[str] = []
     if isinstance(signals, str):
         info = gen.describe(signals)
         sig_labels = [lb for o in info.outputs for lb in o.labels]

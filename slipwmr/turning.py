@@ -57,17 +57,17 @@ from slipwmr.errors import DivergenceError, InvalidParameterError
 from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
 from slipwmr.params import (  # the dataclasses live in params; re-exported from here
     Config,
-    ReferenceGains as ReferenceGains,
     RobotParams,
-    TurningGains as TurningGains,
-    TurningSim as TurningSim,
-    TyreParams as TyreParams,
     check_work,
     fmt,
     full_plant_params,
     load_config,
     require,
 )
+from slipwmr.params import ReferenceGains as ReferenceGains
+from slipwmr.params import TurningGains as TurningGains
+from slipwmr.params import TurningSim as TurningSim
+from slipwmr.params import TyreParams as TyreParams
 
 __all__ = [
     "ReferenceGains",

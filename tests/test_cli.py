@@ -169,7 +169,8 @@ def test_interrupt_leaves_previous_result_intact(tmp_path: Path, sig: signal.Sig
     argv = ["turn", "--t-final", "0.2", "--no-references", "--out", str(out)]
     assert cli.main(argv) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    proc = _spawn(["turn", "--t-final", "200", "--out", str(out)])  # long: still running at the signal
+    # long enough to be still running at the signal
+    proc = _spawn(["turn", "--t-final", "200", "--out", str(out)])
     deadline = time.monotonic() + 60
     while not any(p.name.startswith(".turn.tmp-") for p in tmp_path.iterdir()):
         assert proc.poll() is None and time.monotonic() < deadline

@@ -173,7 +173,8 @@ def test_wilson_hilferty_quantiles_against_tables() -> None:
         assert abs(E.chi2_ppf(p, k) / want - 1) < (1e-2 if k < 30 else 2e-3), (p, k)
     lo, hi = E.band(10, 50)
     # chi2(500) table quantiles 439.936 and 563.852, over 50 runs
-    assert lo == pytest.approx(439.936 / 50, rel=1e-3) and hi == pytest.approx(563.852 / 50, rel=1e-3)
+    assert lo == pytest.approx(439.936 / 50, rel=1e-3)
+    assert hi == pytest.approx(563.852 / 50, rel=1e-3)
     with pytest.raises(InvalidParameterError):
         E.chi2_ppf(1.2, 3)
 

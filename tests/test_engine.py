@@ -559,7 +559,7 @@ def test_parameters_by_entry_label() -> None:
 
 
 def test_port_docs_from_the_manifest_reach_the_result_meta() -> None:
-    """The manifest's per-entry meanings (``PortInfo.docs``) become ``loop.docs`` and meta["docs"]."""
+    """The manifest's per-entry meanings (``PortInfo.docs``) reach ``loop.docs``, meta["docs"]."""
     import slipwmr
     from slipwmr import generated as gen
 

@@ -176,7 +176,7 @@ def argv_of(draw: st.DrawFn, tmp: Path) -> list[str]:
 
 def _no_nan_files(out: Path) -> None:
     for f in out.rglob("*.json"):
-        json.loads(f.read_text(), parse_constant=lambda c: pytest.fail(f"{f}: {c}"))
+        json.loads(f.read_text(), parse_constant=lambda c, f=f: pytest.fail(f"{f}: {c}"))
     for f in out.rglob("*.csv"):
         with f.open() as fh:
             rows = list(csv.reader(fh))

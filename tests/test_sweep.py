@@ -295,14 +295,14 @@ def test_reproduce_full_puts_the_sweeps_in_the_report(tmp_path: Path,
     import functools
     import json
 
-    import slipwmr.sweep as sweep_pkg
+    import slipwmr.sweep.reproduce as sweep_reproduce
     from slipwmr import report
     from slipwmr.reproduce import run_reproduce
     from slipwmr.sweep.reproduce import reproduce_full
 
     small = functools.partial(reproduce_full, n_xy=2, n_heading=2, n_turn=2, n_mismatch=2,
                               n_joint=2, t_final=5.0, turn_t_final=0.5)
-    monkeypatch.setattr(sweep_pkg, "reproduce_full", small, raising=False)
+    monkeypatch.setattr(sweep_reproduce, "reproduce_full", small)
     out = tmp_path / "rep"
     run_reproduce(out, full=True)
     res = json.loads((out / "sweeps" / "summary.json").read_text())

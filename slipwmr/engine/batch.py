@@ -6,7 +6,7 @@ import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal
+from typing import Any, Literal, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,7 +27,7 @@ from slipwmr.engine.run import (
 from slipwmr.errors import InvalidParameterError
 from slipwmr.results import SimResult
 
-Params = Mapping[str, Any] | ArrayLike | Sequence[Mapping[str, Any]] | None
+Params: TypeAlias = Mapping[str, Any] | ArrayLike | Sequence[Mapping[str, Any]] | None
 
 
 def _param_rows(loop: ClosedLoop, p: Params) -> NDArray[np.float64]:

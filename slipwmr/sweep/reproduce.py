@@ -141,7 +141,8 @@ def reproduce_full(out: str | Path, note: Callable[[str], None] | None = None, *
     res: dict[str, Any] = {"roa": {}, "mismatch": {}}
     for law in ROA_LAWS:
         d = out / f"roa_{law}"
-        s = run(parse_spec(roa_spec(law, n_xy, n_heading, t_final=t_final)), d, resume=(d / "sweep.zarr").exists(), note=say)
+        s = run(parse_spec(roa_spec(law, n_xy, n_heading, t_final=t_final)), d,
+                resume=(d / "sweep.zarr").exists(), note=say)
         ds = open_sweep(d)
         res["roa"][law] = {**_roa_summary(ds), "wall_time_s": s["wall_time_s"],
                            "runs_per_s": s["runs_per_s"]}
@@ -150,7 +151,8 @@ def reproduce_full(out: str | Path, note: Callable[[str], None] | None = None, *
         say(f"roa {law}: {r['counts']}; inside the paper's condition "
             f"{r['reached_inside_condition']}/{r['inside_paper_condition']} reached")
     d = out / "turning_map"
-    s = run(parse_spec(turning_spec(n_turn, turn_t_final)), d, resume=(d / "sweep.zarr").exists(), note=say)
+    s = run(parse_spec(turning_spec(n_turn, turn_t_final)), d,
+            resume=(d / "sweep.zarr").exists(), note=say)
     ds = open_sweep(d)
     res["turning"] = {**_turn_summary(ds), "wall_time_s": s["wall_time_s"]}
     ds.close()

@@ -5,8 +5,7 @@ groups the runs by compiled configuration. :func:`compute_chunk` takes a plain,
 picklable payload (so a Dask worker can run it) and returns one array per metric.
 
 Mismatch loops: the controller reads ``p_model``, the plant (and the recorded forces)
-read ``p``. The scenarios' own ``_loop(..., mismatch=True)`` are used when they have
-one; otherwise the loops are built here from the same generated functions
+read ``p``. They are the scenarios' own ``_loop(..., mismatch=True)``
 (:func:`regulation_loop`, :func:`turning_loop`).
 """
 
@@ -56,65 +55,15 @@ TURN_VARS: tuple[tuple[str, str, str], ...] = (
 # --- loops --------------------------------------------------------------------------------
 
 
-def _renamed(f: Any, old: str, new: str) -> Any:
-    """``f`` with its input ``old`` renamed ``new`` (same expression)."""
-    import casadi as ca
-
-    syms = [ca.SX.sym(n, f.size1_in(i), f.size2_in(i)) for i, n in enumerate(f.name_in())]
-    g = f if f.is_a("SXFunction") else f.expand()
-    outs = g.call(syms)
-    names = [new if n == old else n for n in f.name_in()]
-    return ca.Function(f"{f.name()}_{new}", syms, outs, names, list(f.name_out()))
-
-
-def _takes_mismatch(f: Any) -> bool:
-    import inspect
-
-    return "mismatch" in inspect.signature(f).parameters
-
-
 @cache
 def regulation_loop(law: str, mismatch: bool) -> Any:
     """The regulation loop of ``law``; with ``mismatch`` the law reads ``p_model``.
 
-    Without mismatch this is :func:`slipwmr.regulation._loop` (shared compile cache).
+    :func:`slipwmr.regulation._loop` itself (one loop, one compile cache per law).
     """
     from slipwmr import regulation as R
 
-    if not mismatch:
-        return R._loop(law)
-    if _takes_mismatch(R._loop):  # the scenario's own mismatch loop (helper B's)
-        return R._loop(law, mismatch=True)
-    import casadi as ca
-
-    from slipwmr import generated as gen
-    from slipwmr.engine import ClosedLoop
-
-    base = R._loop(law)
-    rhs = gen.load("model_design_rhs")
-    forces = gen.load("model_design_forces")
-    x = ca.SX.sym("x", rhs.numel_in(0))
-    u = ca.SX.sym("u", 2)
-    p = ca.SX.sym("p", rhs.numel_in(2))
-    pm = ca.SX.sym("p_model", rhs.numel_in(2))
-    if law == "baseline":
-        ctl, gname, dname = gen.load("regulation_baseline"), "gains_b", "diag_b"
-    else:
-        ctl, gname, dname = gen.load(f"regulation_control_{law}"), "gains", "diag"
-    g = ca.SX.sym(gname, ctl.numel_in(2))
-    th, diag = ctl(x, pm, g)
-    plant = ca.Function(f"regm_{law}_plant", [x, u, p, pm, g], [rhs(x, th, p)],
-                        ["x", "u", "p", "p_model", gname], ["xdot"])
-    hold = ca.Function(f"regm_{law}_law", [x, pm, g], [th], ["x", "p_model", gname], ["u"])
-    sig = ca.Function(f"regm_{law}_signals", [x, u, p, pm, g], [diag, forces(x, th, p)],
-                      ["x", "u", "p", "p_model", gname], [dname, "forces"])
-    labels = dict(base.labels)
-    units = dict(base.units)
-    for k in ("p", gname):
-        labels[k], units[k] = base.param_labels[k], base.param_units[k]
-    labels["p_model"], units["p_model"] = base.param_labels["p"], base.param_units["p"]
-    return ClosedLoop(plant, hold, signals=sig, labels=labels, units=units,
-                      name=f"regm_{law}")
+    return R._loop(law, mismatch=True) if mismatch else R._loop(law)
 
 
 @cache
@@ -122,20 +71,7 @@ def turning_loop(controller: str, mismatch: bool) -> Any:
     """The turning loop; with ``mismatch`` controller and observer read ``p_model``."""
     from slipwmr import turning as T
 
-    if not mismatch:
-        return T._loop(controller)
-    if _takes_mismatch(T._loop):  # the scenario's own mismatch loop (helper C's)
-        return T._loop(controller, mismatch=True)
-    from slipwmr import generated as gen
-    from slipwmr.engine import ClosedLoop
-
-    ctl = _renamed(gen.load(T.CONTROLLERS[controller]), "p", "p_model")
-    dyn = _renamed(gen.load("turning_controller_dynamics"), "p", "p_model")
-    port = gen.describe("model_full_rhs").input("p")
-    return ClosedLoop.from_generated(
-        "model_full_rhs", ctl, dyn, "turning_signals",
-        labels={"xc": T.XC_LABELS, "p_model": port.labels},
-        units={"xc": T.XC_UNITS, "p_model": port.units}, name=f"turnm_{controller}")
+    return T._loop(controller, mismatch=True) if mismatch else T._loop(controller)
 
 
 # --- plan ---------------------------------------------------------------------------------
@@ -269,36 +205,24 @@ def _peaks(tyre: Any, robot: Any) -> Any:
 
 def _turn_base(spec: SweepSpec) -> tuple[Any, Any, dict[str, Any] | None, Any, Any]:
     from slipwmr import params as PR
-    from slipwmr import turning as T
 
-    if hasattr(PR, "load_config"):  # one parameter file reader for every command
-        cfg = PR.load_config(spec.params)
-        sim = _apply(cfg.turning_sim, {"t_final": spec.t_final}, "sim", "t_final")
-        return (cfg.robot, cfg.tyre, dict(cfg.turning_overrides) or None, cfg.references,
-                sim)
-    robot, tyre, _gains, refs, sim_over = T._from_toml(spec.params, None)
-    sim = PR.override(T.TurningSim(t_final=spec.t_final), sim_over, "sim")
-    gains_over = None
-    if spec.params is not None:
-        gains_over = PR.load_toml(spec.params).get("turning")
-    return robot, tyre, gains_over, refs, sim
+    cfg = PR.load_config(spec.params)  # one reader for every command's sections
+    sim = _apply(cfg.turning_sim, {"t_final": spec.t_final}, "sim", "t_final")
+    return (cfg.robot, cfg.tyre, dict(cfg.turning_overrides) or None, cfg.references, sim)
 
 
 def _p_full(tyre: Any, robot: Any) -> dict[str, float]:
     """``model_full_rhs``'s ``p`` by label."""
     from slipwmr import params as PR
 
-    if hasattr(PR, "full_plant_params"):
-        return dict(PR.full_plant_params(robot, tyre))
-    return dict(tyre.p_full(robot))
+    return dict(PR.full_plant_params(robot, tyre))
 
 
 def plan_turning(spec: SweepSpec) -> list[RunPlan]:
     """Validate and describe every turning run (C order over the spec's shape)."""
+    from slipwmr import generated as gen
     from slipwmr import turning as T
     from slipwmr.params import override, require
-
-    from slipwmr import generated as gen
 
     robot0, tyre0, gains_over, refs0, sim0 = _turn_base(spec)
     labels = tuple(gen.describe("model_full_rhs").input("p").labels)
@@ -390,7 +314,6 @@ def regulation_stop(loop: Any, hold_s: float, dt_row: float
     (``|P_o| < SETTLE_POS_M``, ``|phi| < SETTLE_PHI_RAD``) or a non-finite row.
     """
     from slipwmr.regulation import SETTLE_PHI_RAD, SETTLE_POS_M
-
     from slipwmr.results import GROUPS
 
     names = [n for g in GROUPS for n in loop.labels.get(g, ())]
@@ -499,7 +422,7 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
                 X[i] = r.x[-1]
                 if XC is not None:
                     XC[i] = r.xc[-1]
-                if XD is not None:
+                if XD is not None and r.xd is not None:
                     XD[i] = r.xd[-1]
         if stop is not None and live and done_rows < n_rows:
             sel = [active[j] for j in live]

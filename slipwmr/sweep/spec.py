@@ -346,7 +346,9 @@ def parse_spec(data: dict[str, Any], base_dir: Path | None = None) -> SweepSpec:
         raise InvalidParameterError(f"sweep spec: [stop] = {stop_raw!r}: keys are enabled, "
                                     "hold_s, segment_s")
     try:
-        stop = StopRule(**{k: (v if k == "enabled" else float(v)) for k, v in stop_raw.items()})
+        kw: dict[str, Any] = {k: (v if k == "enabled" else float(v))
+                              for k, v in stop_raw.items()}
+        stop = StopRule(**kw)
     except (TypeError, ValueError) as exc:
         raise InvalidParameterError(f"sweep spec: [stop]: {exc}") from exc
     raw_axes = data.get("axes")

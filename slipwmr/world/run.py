@@ -356,7 +356,7 @@ def grid_starts_robot(n: int = 100, half_width: float = 2.0, seed: int = 13) -> 
     from slipwmr.regulation import Start
 
     rng = np.random.default_rng(seed)
-    out = []
+    out: list[Any] = []
     while len(out) < n:
         x, y = rng.uniform(-half_width, half_width, 2)
         h = rng.uniform(-math.pi, math.pi)
