@@ -69,3 +69,17 @@ class DivergenceError(SlipwmrError, RuntimeError):
 
 class UnsupportedPlatformError(SlipwmrError, RuntimeError):
     """A feature needs something this platform lacks (e.g. a C compiler for the C bundle)."""
+
+
+class OptimalControlError(SlipwmrError, RuntimeError):
+    """An optimal-control or NMPC solve failed or the problem is infeasible.
+
+    Attributes:
+        status: the solver's return status (e.g. ``"Infeasible_Problem_Detected"``).
+        stats: the solver statistics that were available (iterations, time).
+    """
+
+    def __init__(self, message: str, *, status: str = "", stats: Any = None) -> None:
+        super().__init__(message)
+        self.status = status
+        self.stats = stats if stats is not None else {}

@@ -1,0 +1,542 @@
+"""Optimal-control references (issue 16): minimum-time parking and the tightest turn.
+
+Every problem is a CasADi ``Opti`` NLP solved by IPOPT (shipped with casadi) on the
+*emitted* plant functions (``generated/``, never retyped):
+
+* :func:`parking` — minimum-time parking from a start to the goal on the **design plant**
+  ``model_design_rhs`` (linear traction of Eq. 8 with both slips, wheel-speed inputs:
+  the plant the regulation laws run on in the ideal world), under the wheel-speed bound
+  ``|th_i'| <= w_max`` of the robot world's actuators (:class:`slipwmr.world.params.
+  Actuators`, 60 rad/s; the design plant has wheel-speed inputs, so no torque bound
+  applies to it). End condition: inside the controllers' settle tolerance
+  (``|p| <= 1 cm``, ``|phi| <= 0.01 rad``, :data:`slipwmr.regulation.SETTLE_POS_M`) and at
+  rest (``eta' = v1 = v2 = 0`` with the wheels stopped, an equilibrium of the plant), so
+  the robot stays there: the optimal time is a lower bound on every controller's settle
+  time from that start under the same bound.
+* :func:`steady_turn` — the steady-state optimum of turning on the **full plant**
+  ``model_full_rhs`` (Magic Formula tyres, wheel spin, torque inputs): the smallest circle
+  at a given speed of ``P_o`` among the plant's equilibria in the body frame, under
+  ``|tau_i| <= tau_max`` and ``|th_i'| <= w_max``; compared with the tyre-peak limit
+  ``m v^2 / F3_peak`` of :func:`slipwmr.turning.tyre_peaks`.
+* The time-optimal *entry* into that circle from straight driving is not delivered: the
+  same transcription on the full plant ended ``Infeasible_Problem_Detected`` (see the
+  report of issue 16).
+
+Discretisation: multiple shooting with piecewise-constant inputs on ``N`` intervals of
+length ``T/N`` (``T`` free). The plants are stiff near rest: the slip forces' rate is
+``|beta| (2/eps_v) A`` ~ 3,300 1/s at ``eps_v = 1e-3`` (:func:`slipwmr.regulation.
+stiff_rate`), so an explicit RK4 interval would need ``h < 0.8 ms`` (thousands of
+intervals). Each interval is therefore integrated by one step of the L-stable 3-stage
+Radau IIA method (order 5), its stage equations being constraints of the NLP; the result
+is checked afterwards by replaying the optimal inputs interval by interval with CVODES
+(BDF, tolerances 1e-10) from each shooting node: ``replay_defect`` is the largest
+difference between that replay and the next node.
+
+A failed or infeasible solve raises :class:`slipwmr.errors.OptimalControlError` with the
+solver's status; no number is returned from a failed solve.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from slipwmr.errors import OptimalControlError
+from slipwmr.params import (
+    RobotParams,
+    Setup,
+    Start,
+    TyreParams,
+    fmt,
+    full_plant_params,
+    require,
+    vector,
+)
+
+SETTLE_POS_M = 0.01
+SETTLE_PHI_RAD = 0.01
+#: IPOPT statuses accepted as a solution
+HESSIAN = "exact"
+SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Actuator bounds every contender faces (defaults: the robot world's ``[actuators]``).
+
+    Attributes:
+        w_max: wheel-speed bound [rad/s] (``|th_i'| <= w_max``).
+        tau_max: motor torque bound [N m] (full plant only).
+    """
+
+    w_max: float = 60.0
+    tau_max: float = 8.0
+
+    def __post_init__(self) -> None:
+        require(math.isfinite(self.w_max) and self.w_max > 0, "bounds.w_max", self.w_max,
+                "must be a finite number > 0")
+        require(math.isfinite(self.tau_max) and self.tau_max > 0, "bounds.tau_max",
+                self.tau_max, "must be a finite number > 0")
+
+    @classmethod
+    def robot_world(cls) -> Bounds:
+        """The robot world's actuator defaults (``slipwmr.world.params.Actuators``)."""
+        try:
+            from slipwmr.world.params import Actuators
+        except ImportError:  # the world package is optional for this module
+            return cls()
+        a = Actuators()
+        return cls(w_max=float(a.w_max), tau_max=float(a.tau_max))
+
+
+@dataclass
+class OcpResult:
+    """A solved optimal-control problem.
+
+    Attributes:
+        problem: ``"parking"`` or ``"turn_entry"``.
+        plant: the emitted plant function used.
+        status: IPOPT's return status.
+        iterations: IPOPT iterations.
+        solve_time_s: wall time of the solve.
+        t_opt_s: the optimal final time ``T``.
+        t: node times ``(N+1,)``.
+        x: node states ``(N+1, nx)``.
+        u: interval inputs ``(N, nu)``.
+        labels_x, labels_u: their labels from the manifest.
+        bounds: the bounds used.
+        replay_defect: largest |CVODES replay - next node| over the intervals (state units).
+        extra: problem-specific numbers.
+    """
+
+    problem: str
+    plant: str
+    status: str
+    iterations: int
+    solve_time_s: float
+    t_opt_s: float
+    t: NDArray[np.float64]
+    x: NDArray[np.float64]
+    u: NDArray[np.float64]
+    labels_x: tuple[str, ...]
+    labels_u: tuple[str, ...]
+    bounds: Bounds
+    replay_defect: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """Everything as JSON-ready values (the trajectory included)."""
+        return {"problem": self.problem, "plant": self.plant, "solver": "ipopt",
+                "status": self.status, "iterations": self.iterations,
+                "solve_time_s": self.solve_time_s, "t_opt_s": self.t_opt_s,
+                "bounds": asdict(self.bounds), "replay_defect": self.replay_defect,
+                "n_intervals": len(self.u), "discretisation": "multiple shooting, one "
+                "Radau IIA (3 stages) step per interval, piecewise-constant inputs",
+                **self.extra,
+                "trajectory": {"t": self.t.tolist(),
+                               "x": {k: self.x[:, i].tolist()
+                                     for i, k in enumerate(self.labels_x)},
+                               "u": {k: self.u[:, i].tolist()
+                                     for i, k in enumerate(self.labels_u)}}}
+
+
+# --- building blocks -------------------------------------------------------------------
+
+
+def _radau() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Collocation derivative matrix ``C`` (4 x 4) of the Radau IIA 3-stage step."""
+    import casadi as ca
+
+    tau = np.array([0.0, *ca.collocation_points(3, "radau")])
+    c = np.zeros((4, 4))
+    for j in range(4):
+        coef = np.array([1.0])
+        for r in range(4):
+            if r != j:
+                coef = np.convolve(coef, [1.0, -tau[r]]) / (tau[j] - tau[r])
+        der = np.polyder(coef)
+        for r in range(4):
+            c[j, r] = np.polyval(der, tau[r])
+    return tau, c
+
+
+def _shoot(opti: Any, f: Callable[[Any, Any], Any], xk: Any, uk: Any, h: Any, nx: int,
+           substeps: int = 1) -> tuple[Any, Any]:
+    """One interval from node ``xk``: ``substeps`` Radau IIA steps (stage equations added).
+
+    Returns the end state and the stage variables ``(nx, 3 substeps)`` (for initial guesses).
+    """
+    _, c = _radau()
+    xs = opti.variable(nx, 3 * substeps)
+    start = xk
+    for m in range(substeps):
+        pts = [start] + [xs[:, 3 * m + j] for j in range(3)]
+        for j in range(1, 4):
+            xp = sum(c[r, j] * pts[r] for r in range(4))
+            opti.subject_to(h / substeps * f(pts[j], uk) == xp)
+        start = pts[3]
+    return start, xs
+
+
+def _ipopt_opts(max_iter: int = 3000, print_level: int = 0) -> dict[str, Any]:
+    return {"ipopt.print_level": print_level, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8}
+
+
+def _solve(opti: Any, what: str) -> tuple[Any, dict[str, Any], float]:
+    t0 = time.perf_counter()
+    try:
+        sol = opti.solve()
+    except RuntimeError as exc:
+        stats = dict(opti.stats())
+        status = str(stats.get("return_status", "unknown"))
+        raise OptimalControlError(
+            f"{what}: IPOPT did not solve the problem (status {status}, "
+            f"{stats.get('iter_count', '?')} iterations): {str(exc).splitlines()[0]}",
+            status=status, stats={k: v for k, v in stats.items()
+                                  if isinstance(v, (int, float, str, bool))}) from None
+    wall = time.perf_counter() - t0
+    stats = dict(sol.stats())
+    status = str(stats.get("return_status", "unknown"))
+    if status not in SUCCESS:
+        raise OptimalControlError(f"{what}: IPOPT status {status}", status=status)
+    return sol, stats, wall
+
+
+def _replay(rhs: Any, p: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
+            u: NDArray[np.float64]) -> float:
+    """Largest |CVODES(x_k, u_k, h) - x_{k+1}| over the intervals (BDF, tol 1e-10)."""
+    import casadi as ca
+
+    nx, nu = x.shape[1], u.shape[1]
+    xs, us, hs = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("h")
+    ode = hs * rhs(xs, us, p)
+    integ = ca.integrator("replay", "cvodes", {"x": xs, "p": ca.vertcat(us, hs), "ode": ode},
+                          0.0, 1.0, {"abstol": 1e-10, "reltol": 1e-10})
+    worst = 0.0
+    for k in range(len(u)):
+        end = np.asarray(integ(x0=x[k], p=np.concatenate([u[k], [t[k + 1] - t[k]]]))["xf"])
+        worst = max(worst, float(np.max(np.abs(end.ravel() - x[k + 1]))))
+    return worst
+
+
+# --- parking ---------------------------------------------------------------------------
+
+
+def design_params(setup: Setup) -> NDArray[np.float64]:
+    """The ``p`` vector of ``model_design_rhs`` by label."""
+    from slipwmr import generated as gen
+
+    return vector(gen.describe("model_design_rhs").input("p").labels, setup.robot,
+                  setup.traction)
+
+
+def parking(start: Start | None = None, setup: Setup | None = None,
+            bounds: Bounds | None = None, n_intervals: int = 20,
+            t_guess: float | None = None, substeps: int = 1, max_iter: int = 400
+            ) -> OcpResult:
+    """Minimum-time parking on the design plant (see the module notes).
+
+    Args:
+        start: the start pose at rest (default the Sec. 4.1 one).
+        setup: robot and traction (default Sec. 4.1).
+        bounds: wheel-speed bound (default the robot world's).
+        n_intervals: shooting intervals ``N``.
+        t_guess: initial guess of ``T`` (default from the distance and turn at full speed).
+
+    Raises:
+        InvalidParameterError: ``n_intervals < 4``.
+        OptimalControlError: IPOPT fails or the problem is infeasible.
+    """
+    import casadi as ca
+
+    from slipwmr import generated as gen
+
+    start = start or Start()
+    setup = setup or Setup()
+    bounds = bounds or Bounds.robot_world()
+    require(isinstance(n_intervals, int) and n_intervals >= 4, "n_intervals", n_intervals,
+            "must be an integer >= 4")
+    rhs = gen.load("model_design_rhs")
+    info = gen.describe("model_design_rhs")
+    p = design_params(setup)
+    x0 = start.state()
+    nx, nu, n = 6, 2, n_intervals
+    rb = setup.robot
+    v_max = rb.r * bounds.w_max
+
+    opti = ca.Opti()
+    big_t = opti.variable()
+    xn = opti.variable(nx, n + 1)
+    un = opti.variable(nu, n)
+    pp = opti.parameter(len(p))
+    h = big_t / n
+    stages = []
+    for k in range(n):
+        end, xs = _shoot(opti, lambda x, u: rhs(x, u, pp), xn[:, k], un[:, k], h, nx,
+                         substeps)
+        stages.append(xs)
+        opti.subject_to(xn[:, k + 1] == end)
+    opti.subject_to(xn[:, 0] == x0)
+    opti.subject_to(opti.bounded(-bounds.w_max, ca.vec(un), bounds.w_max))
+    opti.subject_to(xn[0, n] ** 2 + xn[1, n] ** 2 <= SETTLE_POS_M ** 2)
+    opti.subject_to(opti.bounded(-SETTLE_PHI_RAD, xn[2, n], SETTLE_PHI_RAD))
+    opti.subject_to(xn[3:, n] == 0)
+    opti.subject_to(opti.bounded(0.05, big_t, 120.0))
+    # objective: T, plus a tiny input-smoothness term that removes the chattering of
+    # singular arcs (weight 1e-7 s per (rad/s)^2: < 1e-3 s on the optimum)
+    du = un[:, 1:] - un[:, :-1]
+    opti.minimize(big_t + 1e-7 * ca.sumsqr(du))
+    guess, ug, t_guess = _kinematic_guess(x0, n, rb, v_max, t_guess)
+    opti.set_initial(xn, guess)
+    for k, xs in enumerate(stages):
+        opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3 * substeps, axis=1))
+    opti.set_initial(big_t, t_guess)
+    opti.set_initial(un, ug)
+    opti.solver("ipopt", _ipopt_opts())
+    what = f"parking from ({fmt(start.x0)}, {fmt(start.y0)}, {fmt(start.phi0)})"
+    # continuation in the speed regularisation: the stiff rest dynamics (rate ~ 1/eps_v)
+    # are solved first with eps_v = 0.1 m/s, then tightened to the plant's value, each
+    # solve warm-started from the last (the plant's own eps_v decides the answer)
+    eps_idx = list(info.input("p").labels).index("eps_v")
+    ladder = [e for e in (0.1, 0.03, 0.01, 3e-3) if e > p[eps_idx]] + [float(p[eps_idx])]
+    wall = 0.0
+    iters = 0
+    for eps in ladder:
+        pe = p.copy()
+        pe[eps_idx] = eps
+        opti.set_value(pp, pe)
+        sol, stats, w = _solve(opti, f"{what} (eps_v = {fmt(eps)})")
+        wall += w
+        iters += int(stats["iter_count"])
+        opti.set_initial(sol.value_variables())
+    stats["iter_count"] = iters
+    # stage 2, the answer: multiple shooting with CVODES (BDF, adaptive: the stiff slip
+    # transients are resolved, so the optimiser cannot exploit a step's error), warm-started
+    # from the Radau solution; limited-memory Hessian (CVODES gives first-order sensitivities)
+    xs_, us_, hs_ = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("h")
+    integ = ca.integrator("interval", "cvodes",
+                          {"x": xs_, "p": ca.vertcat(us_, hs_), "ode": hs_ * rhs(xs_, us_, p)},
+                          0.0, 1.0, {"abstol": 1e-8, "reltol": 1e-8})
+    o2 = ca.Opti()
+    t2 = o2.variable()
+    x2 = o2.variable(nx, n + 1)
+    u2 = o2.variable(nu, n)
+    for k in range(n):
+        o2.subject_to(x2[:, k + 1] == integ(x0=x2[:, k], p=ca.vertcat(u2[:, k], t2 / n))["xf"])
+    o2.subject_to(x2[:, 0] == x0)
+    o2.subject_to(o2.bounded(-bounds.w_max, ca.vec(u2), bounds.w_max))
+    o2.subject_to(x2[0, n] ** 2 + x2[1, n] ** 2 <= SETTLE_POS_M ** 2)
+    o2.subject_to(o2.bounded(-SETTLE_PHI_RAD, x2[2, n], SETTLE_PHI_RAD))
+    o2.subject_to(x2[3:, n] == 0)
+    o2.subject_to(o2.bounded(0.05, t2, 120.0))
+    o2.minimize(t2)
+    # nodes from a CVODES forward run of the Radau inputs: every interval consistent, only
+    # the end condition is off
+    u1 = np.asarray(sol.value(un)).reshape(nu, n)
+    h1 = float(sol.value(big_t)) / n
+    xf = np.zeros((nx, n + 1))
+    xf[:, 0] = x0
+    for k in range(n):
+        xf[:, k + 1] = np.asarray(integ(x0=xf[:, k], p=np.r_[u1[:, k], h1])["xf"]).ravel()
+    o2.set_initial(t2, h1 * n)
+    o2.set_initial(x2, xf)
+    o2.set_initial(u2, u1)
+    o2.solver("ipopt", {**_ipopt_opts(max_iter=max_iter), "ipopt.tol": 1e-6,
+                        "ipopt.hessian_approximation": HESSIAN,
+                        "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5})
+    sol2, stats2, w2 = _solve(o2, what)
+    wall += w2
+    radau_t = float(sol.value(big_t))
+    stats = stats2
+    iters += int(stats2["iter_count"])
+    stats["iter_count"] = iters
+    t_opt = float(sol2.value(t2))
+    x = np.asarray(sol2.value(x2)).T
+    u = np.asarray(sol2.value(u2)).T.reshape(n, nu)
+    t = np.linspace(0.0, t_opt, n + 1)
+    defect = _replay(rhs, p, t, x, u)
+    wheel = float(np.max(np.abs(u)))
+    return OcpResult("parking", "model_design_rhs", str(stats["return_status"]),
+                     int(stats["iter_count"]), wall, t_opt, t, x, u,
+                     tuple(info.input("x").labels), tuple(info.input("u").labels), bounds,
+                     defect, {"start": asdict(start),
+                              "peak_wheel_speed_rad_s": wheel,
+                              "radau_guess_t_s": radau_t,
+                              "final_position_error_m": float(math.hypot(x[-1, 0], x[-1, 1])),
+                              "final_heading_error_rad": float(abs(x[-1, 2])),
+                              "tolerance": {"position_m": SETTLE_POS_M,
+                                            "heading_rad": SETTLE_PHI_RAD,
+                                            "at_rest": True}})
+
+
+def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: float,
+                     t_guess: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                     float]:
+    """A pure-rolling path at 60 % of the bound: turn to the goal, drive, turn to 0.
+
+    Returns node states ``(6, n+1)``, inputs ``(2, n)`` and ``T``: consistent with the
+    kinematics (Eq. 9), so the slip states start near their quasi-steady values.
+    """
+    v = 0.6 * v_max
+    w = v / rb.b
+    dist = math.hypot(x0[0], x0[1])
+    head = math.atan2(-x0[1], -x0[0])
+    turn1 = math.atan2(math.sin(head - x0[2]), math.cos(head - x0[2]))
+    turn2 = math.atan2(math.sin(-head), math.cos(-head))
+    segs = [(abs(turn1) / w, 0.0, math.copysign(w, turn1)), (dist / v, v, 0.0),
+            (abs(turn2) / w, 0.0, math.copysign(w, turn2))]
+    total = sum(s[0] for s in segs)
+    big_t = t_guess if t_guess is not None else max(total, 0.1)
+    h = big_t / n
+    xs = np.zeros((6, n + 1))
+    us = np.zeros((2, n))
+    xs[:, 0] = x0
+    for k in range(n):
+        tk = (k + 0.5) * h * total / big_t
+        acc = 0.0
+        vk = wk = 0.0
+        for dur, sv, sw in segs:
+            if tk < acc + dur:
+                vk, wk = sv, sw
+                break
+            acc += dur
+        scale = total / big_t
+        vk, wk = vk * scale, wk * scale
+        x, y, ph = xs[:3, k]
+        xs[:3, k + 1] = [x + h * vk * math.cos(ph), y + h * vk * math.sin(ph), ph + h * wk]
+        v1, v2 = vk + rb.b * wk, vk - rb.b * wk  # phi' = (v1 - v2)/(2b)
+        xs[3:, k + 1] = [0.0, v1, v2]
+        us[:, k] = [v1 / rb.r, v2 / rb.r]
+    xs[3:, -1] = 0.0
+    us[:, -1] = 0.0
+    return xs, us, big_t
+
+
+def start_set(n: int = 20, seed: int = 16, half_width: float = 2.0) -> list[Start]:
+    """``n`` seeded random starts in the box ``+-half_width`` m, any heading, off the goal."""
+    rng = np.random.default_rng(seed)
+    out: list[Start] = []
+    while len(out) < n:
+        x, y = rng.uniform(-half_width, half_width, 2)
+        if math.hypot(x, y) < 0.2:
+            continue
+        out.append(Start(float(x), float(y), float(rng.uniform(-math.pi, math.pi))))
+    return out
+
+
+# --- turning ---------------------------------------------------------------------------
+
+
+def _full(robot: RobotParams, tyre: TyreParams) -> tuple[Any, NDArray[np.float64], Any]:
+    from slipwmr import generated as gen
+
+    info = gen.describe("model_full_rhs")
+    p = vector(info.input("p").labels, extra=full_plant_params(robot, tyre))
+    return gen.load("model_full_rhs"), p, info
+
+
+def steady_turn(speed: float, tyre: TyreParams | None = None, robot: RobotParams | None = None,
+                bounds: Bounds | None = None) -> dict[str, Any]:
+    """The tightest steady left-hand circle at ``speed`` of ``P_o`` on the full plant.
+
+    Unknowns: the body-frame state ``[eta', v1, v2, th1', th2']`` and the torques; the
+    equilibrium conditions are ``d/dt [eta', v1, v2, th1', th2'] = 0`` of
+    ``model_full_rhs``, ``|v_Po| = speed``; the objective maximises the yaw rate, so the
+    radius ``R = speed / |phi'|`` is the smallest steady one.
+
+    Raises:
+        InvalidParameterError: ``speed <= 0``.
+        OptimalControlError: no steady circle found.
+    """
+    import casadi as ca
+
+    require(math.isfinite(speed) and speed > 0, "speed", speed, "must be > 0")
+    tyre = tyre or TyreParams()
+    robot = robot or RobotParams()
+    bounds = bounds or Bounds.robot_world()
+    rhs, p, _ = _full(robot, tyre)
+    from slipwmr.turning import tyre_peaks
+
+    peaks = tyre_peaks(tyre, robot)
+    limit = robot.m * speed**2 / peaks.f3_peak_N
+    opti = ca.Opti()
+    z = opti.variable(5)  # eta', v1, v2, th1', th2'
+    tau = opti.variable(2)
+    x = ca.vertcat(0, 0, 0, z)
+    xd = rhs(x, tau, p)
+    opti.subject_to(xd[3:] == 0)
+    opti.subject_to(xd[0] ** 2 + xd[1] ** 2 == speed**2)
+    opti.subject_to(opti.bounded(-bounds.tau_max, tau, bounds.tau_max))
+    opti.subject_to(opti.bounded(-bounds.w_max, z[3:], bounds.w_max))
+    # a box on the body velocities (they cannot exceed the speed by much on a circle):
+    # without it IPOPT's iterates run off along the wheel spins
+    opti.subject_to(opti.bounded(-speed, z[:3], 2 * speed))
+    opti.subject_to(xd[2] >= 0)
+    opti.minimize(-xd[2])
+    w0 = speed / (1.3 * limit)
+    opti.set_initial(z, [-0.1 * speed, speed + w0 * robot.b, speed - w0 * robot.b,
+                         (speed + w0 * robot.b) / robot.r, (speed - w0 * robot.b) / robot.r])
+    opti.set_initial(tau, 0.0)
+    opti.solver("ipopt", _ipopt_opts())
+    sol, stats, wall = _solve(opti, f"steady turn at {fmt(speed)} m/s")
+    yaw = float(sol.value(xd[2]))
+    radius = speed / abs(yaw)
+    zv = np.asarray(sol.value(z)).ravel()
+    return {"problem": "steady_turn", "plant": "model_full_rhs", "speed_m_s": speed,
+            "mu": tyre.mu, "status": str(stats["return_status"]),
+            "iterations": int(stats["iter_count"]), "solve_time_s": wall,
+            "radius_m": radius, "yaw_rate_rad_s": yaw,
+            "tyre_limit_radius_m": limit, "radius_over_tyre_limit": radius / limit,
+            "state": dict(zip(("eta_dot", "v1", "v2", "th1_dot", "th2_dot"), zv.tolist())),
+            "torques_N_m": np.asarray(sol.value(tau)).ravel().tolist(),
+            "bounds": asdict(bounds)}
+
+
+# --- CLI -------------------------------------------------------------------------------
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``slipwmr optimal``."""
+    p = subparsers.add_parser(
+        "optimal", help="minimum-time parking optimum from a start (optimal.json)",
+        description="Minimum-time parking on the design plant under the robot world's "
+                    "wheel-speed bound (CasADi Opti + IPOPT); writes optimal.json with the "
+                    "solver status, optimal time, bounds and trajectory.")
+    d = Start()
+    p.add_argument("--x0", type=float, default=d.x0)
+    p.add_argument("--y0", type=float, default=d.y0)
+    p.add_argument("--phi0", type=float, default=d.phi0)
+    p.add_argument("--params", default=None, help="TOML parameter file ([robot], [traction])")
+    p.add_argument("--intervals", type=int, default=40, help="shooting intervals N")
+    p.add_argument("--w-max", type=float, default=None, help="wheel-speed bound [rad/s]")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``slipwmr optimal``: solve and write ``optimal.json`` atomically."""
+    from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
+    from slipwmr.params import load_config
+
+    out = Path(args.out)
+    check_output_target(out)
+    setup = load_config(args.params).setup()
+    b = Bounds.robot_world()
+    if args.w_max is not None:
+        b = Bounds(w_max=args.w_max, tau_max=b.tau_max)
+    res = parking(Start(args.x0, args.y0, args.phi0), setup, b, args.intervals)
+    with atomic_output_dir(out) as tmp:
+        (Path(tmp) / "optimal.json").write_text(dumps_json(res.to_json()))
+    print(f"optimal parking time {res.t_opt_s:.4f} s ({res.status}, {res.iterations} "
+          f"iterations, {res.solve_time_s:.2f} s); optimal.json written to {out}")
+    return 0
+

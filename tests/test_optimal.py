@@ -1,0 +1,54 @@
+"""Issue 16: the optimal-control references (slipwmr.optimal)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from slipwmr import generated as gen
+from slipwmr import optimal
+from slipwmr.errors import InvalidParameterError, OptimalControlError
+from slipwmr.params import RobotParams, Start, TyreParams, full_plant_params, vector
+from slipwmr.turning import tyre_peaks
+
+
+def test_bounds_come_from_the_robot_world() -> None:
+    from slipwmr.world.params import Actuators
+
+    b = optimal.Bounds.robot_world()
+    assert (b.w_max, b.tau_max) == (Actuators().w_max, Actuators().tau_max)
+    with pytest.raises(InvalidParameterError, match="bounds.w_max"):
+        optimal.Bounds(w_max=0.0)
+
+
+def test_failed_solve_is_a_typed_error_not_a_number() -> None:
+    with pytest.raises(OptimalControlError) as exc:
+        optimal.parking(Start(), n_intervals=8, max_iter=1)
+    assert exc.value.status  # the solver's status is carried
+
+
+def test_start_set_is_seeded_and_off_the_goal() -> None:
+    a, b = optimal.start_set(20, seed=3), optimal.start_set(20, seed=3)
+    assert a == b and len(a) == 20
+    assert all(math.hypot(s.x0, s.y0) >= 0.2 for s in a)
+
+
+@pytest.mark.parametrize("speed", [1.0, 2.0])
+def test_steady_turn_is_an_equilibrium_within_the_bounds(speed: float) -> None:
+    tyre, robot = TyreParams(), RobotParams()
+    r = optimal.steady_turn(speed, tyre, robot)
+    z = [r["state"][k] for k in ("eta_dot", "v1", "v2", "th1_dot", "th2_dot")]
+    p = vector(gen.describe("model_full_rhs").input("p").labels,
+               extra=full_plant_params(robot, tyre))
+    xd = np.asarray(gen.load("model_full_rhs")([0, 0, 0, *z], r["torques_N_m"], p)).ravel()
+    assert np.max(np.abs(xd[3:])) < 1e-6  # steady in the body frame
+    assert math.hypot(xd[0], xd[1]) == pytest.approx(speed, rel=1e-6)
+    assert r["radius_m"] == pytest.approx(speed / xd[2], rel=1e-6)
+    assert max(abs(t) for t in r["torques_N_m"]) <= r["bounds"]["tau_max"] + 1e-6
+    # the F3-only limit m v^2 / F3_peak is not the optimum: the drive forces add to the
+    # centripetal force when the body slides (measured: 0.69 x the limit at 1 m/s)
+    limit = robot.m * speed**2 / tyre_peaks(tyre, robot).f3_peak_N
+    assert r["tyre_limit_radius_m"] == pytest.approx(limit)
+    assert 0.3 < r["radius_over_tyre_limit"] < 1.0
