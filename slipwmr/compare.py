@@ -249,8 +249,42 @@ def compare(quick: bool = True) -> dict[str, Any]:
     return doc
 
 
-def report_section(doc: Mapping[str, Any]) -> tuple[str, list[str]]:
-    """The report section "Is slip-aware control worth it?" (markdown, figure paths)."""
+def figure(doc: Mapping[str, Any], path: Path) -> Path:
+    """Per regime and law: test success rate and median settle time / optimal time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    regs = list(doc["summary"])
+    laws = [SLIP_AWARE, BASELINE]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    for j, law in enumerate(laws):
+        xs = np.arange(len(regs)) + 0.35 * j
+        s = [doc["summary"][r][law] for r in regs]
+        ax[0].bar(xs, [v["success_rate"] for v in s], 0.35, label=law)
+        ax[1].bar(xs, [v["median_settle_over_optimal"] or 0.0 for v in s], 0.35, label=law)
+    for a, lab in zip(ax, ("test success rate", "median settle time / optimal time"),
+                      strict=True):
+        a.set_xticks(np.arange(len(regs)) + 0.175, regs)
+        a.set_ylabel(lab)
+    ax[1].set_yscale("log")
+    ax[0].legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def report_section(doc: Mapping[str, Any], fig_path: Path | None = None
+                   ) -> tuple[str, list[str]]:
+    """The report section "Is slip-aware control worth it?" (markdown, figure paths).
+
+    Args:
+        doc: a ``comparison.json`` document (:func:`compare`).
+        fig_path: where to draw the figure (none drawn when ``None``).
+    """
     lines = ["## Is slip-aware control worth it?", "",
              f"World: {doc['world']}; bound |th'| <= {doc['bounds']['w_max']} rad/s; "
              f"{len(doc['test'])} test tasks, {len(doc['train'])} training tasks (disjoint).",
@@ -273,7 +307,11 @@ def report_section(doc: Mapping[str, Any]) -> tuple[str, list[str]]:
                      f"(rule: {v['rule']}).")
     n_bad = len(doc["lower_bound_violations"])
     lines.append(f"- Lower bound: {n_bad} controller settle time(s) below the optimal time.")
-    return "\n".join(lines) + "\n", []
+    figs: list[str] = []
+    if fig_path is not None:
+        figs.append(str(figure(doc, fig_path)))
+        lines.append(f"\n![comparison]({fig_path.name})")
+    return "\n".join(lines) + "\n", figs
 
 
 def add_parser(subparsers: Any) -> None:
@@ -292,8 +330,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_output_target(out)
     doc = compare(quick=args.quick)
-    text, _ = report_section(doc)
     with atomic_output_dir(out) as tmp:
+        text, _ = report_section(doc, Path(tmp) / "compare.png")
         (Path(tmp) / "comparison.json").write_text(dumps_json(doc))
         (Path(tmp) / "section.md").write_text(text)
     print(text)

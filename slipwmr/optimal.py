@@ -64,7 +64,9 @@ from slipwmr.params import (
 SETTLE_POS_M = 0.01
 SETTLE_PHI_RAD = 0.01
 #: IPOPT statuses accepted as a solution
-HESSIAN = "exact"
+#: continuation in the speed regularisation eps_v [m/s] (the stiff rest dynamics, rate
+#: ~ 1/eps_v): each solve warm-starts the next, down to the plant's own eps_v
+EPS_LADDER = (0.1, 0.03, 0.01, 3e-3)
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -113,7 +115,8 @@ class OcpResult:
         u: interval inputs ``(N, nu)``.
         labels_x, labels_u: their labels from the manifest.
         bounds: the bounds used.
-        replay_defect: largest |CVODES replay - next node| over the intervals (state units).
+        replay_defect: largest |CVODES replay - next node| over the intervals and states
+            (state units; per state in ``extra["replay_defect_per_state"]``).
         extra: problem-specific numbers.
     """
 
@@ -138,8 +141,8 @@ class OcpResult:
                 "status": self.status, "iterations": self.iterations,
                 "solve_time_s": self.solve_time_s, "t_opt_s": self.t_opt_s,
                 "bounds": asdict(self.bounds), "replay_defect": self.replay_defect,
-                "n_intervals": len(self.u), "discretisation": "multiple shooting, one "
-                "Radau IIA (3 stages) step per interval, piecewise-constant inputs",
+                "n_intervals": len(self.u), "discretisation": "multiple shooting, "
+                "Radau IIA (3 stages) steps per interval, piecewise-constant inputs",
                 **self.extra,
                 "trajectory": {"t": self.t.tolist(),
                                "x": {k: self.x[:, i].tolist()
@@ -212,8 +215,8 @@ def _solve(opti: Any, what: str) -> tuple[Any, dict[str, Any], float]:
 
 
 def _replay(rhs: Any, p: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
-            u: NDArray[np.float64]) -> float:
-    """Largest |CVODES(x_k, u_k, h) - x_{k+1}| over the intervals (BDF, tol 1e-10)."""
+            u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per state, the largest |CVODES(x_k, u_k, h) - x_{k+1}| over the intervals (BDF)."""
     import casadi as ca
 
     nx, nu = x.shape[1], u.shape[1]
@@ -221,10 +224,10 @@ def _replay(rhs: Any, p: NDArray[np.float64], t: NDArray[np.float64], x: NDArray
     ode = hs * rhs(xs, us, p)
     integ = ca.integrator("replay", "cvodes", {"x": xs, "p": ca.vertcat(us, hs), "ode": ode},
                           0.0, 1.0, {"abstol": 1e-10, "reltol": 1e-10})
-    worst = 0.0
+    worst = np.zeros(nx)
     for k in range(len(u)):
         end = np.asarray(integ(x0=x[k], p=np.concatenate([u[k], [t[k + 1] - t[k]]]))["xf"])
-        worst = max(worst, float(np.max(np.abs(end.ravel() - x[k + 1]))))
+        worst = np.maximum(worst, np.abs(end.ravel() - x[k + 1]))
     return worst
 
 
@@ -239,49 +242,20 @@ def design_params(setup: Setup) -> NDArray[np.float64]:
                   setup.traction)
 
 
-def parking(start: Start | None = None, setup: Setup | None = None,
-            bounds: Bounds | None = None, n_intervals: int = 20,
-            t_guess: float | None = None, substeps: int = 1, max_iter: int = 400
-            ) -> OcpResult:
-    """Minimum-time parking on the design plant (see the module notes).
-
-    Args:
-        start: the start pose at rest (default the Sec. 4.1 one).
-        setup: robot and traction (default Sec. 4.1).
-        bounds: wheel-speed bound (default the robot world's).
-        n_intervals: shooting intervals ``N``.
-        t_guess: initial guess of ``T`` (default from the distance and turn at full speed).
-
-    Raises:
-        InvalidParameterError: ``n_intervals < 4``.
-        OptimalControlError: IPOPT fails or the problem is infeasible.
-    """
+def _parking_nlp(rhs: Any, x0: NDArray[np.float64], n: int, substeps: int, bounds: Bounds,
+                 n_p: int) -> tuple[Any, Any, Any, Any, list[Any], Any]:
+    """The parking NLP on ``n`` intervals of ``substeps`` Radau IIA steps each."""
     import casadi as ca
 
-    from slipwmr import generated as gen
-
-    start = start or Start()
-    setup = setup or Setup()
-    bounds = bounds or Bounds.robot_world()
-    require(isinstance(n_intervals, int) and n_intervals >= 4, "n_intervals", n_intervals,
-            "must be an integer >= 4")
-    rhs = gen.load("model_design_rhs")
-    info = gen.describe("model_design_rhs")
-    p = design_params(setup)
-    x0 = start.state()
-    nx, nu, n = 6, 2, n_intervals
-    rb = setup.robot
-    v_max = rb.r * bounds.w_max
-
+    nx, nu = 6, 2
     opti = ca.Opti()
     big_t = opti.variable()
     xn = opti.variable(nx, n + 1)
     un = opti.variable(nu, n)
-    pp = opti.parameter(len(p))
-    h = big_t / n
+    pp = opti.parameter(n_p)
     stages = []
     for k in range(n):
-        end, xs = _shoot(opti, lambda x, u: rhs(x, u, pp), xn[:, k], un[:, k], h, nx,
+        end, xs = _shoot(opti, lambda x, u: rhs(x, u, pp), xn[:, k], un[:, k], big_t / n, nx,
                          substeps)
         stages.append(xs)
         opti.subject_to(xn[:, k + 1] == end)
@@ -289,88 +263,124 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     opti.subject_to(opti.bounded(-bounds.w_max, ca.vec(un), bounds.w_max))
     opti.subject_to(xn[0, n] ** 2 + xn[1, n] ** 2 <= SETTLE_POS_M ** 2)
     opti.subject_to(opti.bounded(-SETTLE_PHI_RAD, xn[2, n], SETTLE_PHI_RAD))
-    opti.subject_to(xn[3:, n] == 0)
+    opti.subject_to(xn[3:, n] == 0)  # at rest: with the wheels stopped, an equilibrium
     opti.subject_to(opti.bounded(0.05, big_t, 120.0))
-    # objective: T, plus a tiny input-smoothness term that removes the chattering of
-    # singular arcs (weight 1e-7 s per (rad/s)^2: < 1e-3 s on the optimum)
-    du = un[:, 1:] - un[:, :-1]
-    opti.minimize(big_t + 1e-7 * ca.sumsqr(du))
-    guess, ug, t_guess = _kinematic_guess(x0, n, rb, v_max, t_guess)
+    # objective: T, plus a tiny input-smoothness term against the chattering of singular
+    # arcs (weight 1e-7 s per (rad/s)^2: below 1e-3 s on the optimum)
+    opti.minimize(big_t + 1e-7 * ca.sumsqr(un[:, 1:] - un[:, :-1]))
+    return opti, big_t, xn, un, stages, pp
+
+
+def parking(start: Start | None = None, setup: Setup | None = None,
+            bounds: Bounds | None = None, n_intervals: int = 16,
+            t_guess: float | None = None, substeps: int = 8, max_iter: int = 300
+            ) -> OcpResult:
+    """Minimum-time parking on the design plant (see the module notes).
+
+    Stage 1: one Radau step per interval at ``eps_v = 0.1`` m/s from a pure-rolling
+    initial guess. Stage 2: ``substeps`` Radau steps per interval (one step per interval
+    lets the optimiser exploit the step's error at the input switches: measured replay
+    defect 4.7 m/s at the Sec. 4.1 start), continued along :data:`EPS_LADDER` down to the
+    plant's ``eps_v``, each solve warm-started from the last. If a rung fails after at
+    least one succeeded, the result is the last success and says so
+    (``extra["eps_v_solved"]``, ``extra["plant_eps_v_reached"]``); if the first fails,
+    :class:`OptimalControlError`.
+
+    Args:
+        start: the start pose at rest (default the Sec. 4.1 one).
+        setup: robot and traction (default Sec. 4.1).
+        bounds: wheel-speed bound (default the robot world's).
+        n_intervals: shooting intervals ``N``.
+        t_guess: initial guess of ``T`` (default: the pure-rolling path at 60 % speed).
+        substeps: Radau steps per interval in stage 2.
+        max_iter: IPOPT iteration limit per solve.
+
+    Raises:
+        InvalidParameterError: ``n_intervals < 4`` or ``substeps < 1``.
+        OptimalControlError: IPOPT fails or the problem is infeasible.
+    """
+    from slipwmr import generated as gen
+
+    start = start or Start()
+    setup = setup or Setup()
+    bounds = bounds or Bounds.robot_world()
+    require(isinstance(n_intervals, int) and n_intervals >= 4, "n_intervals", n_intervals,
+            "must be an integer >= 4")
+    require(isinstance(substeps, int) and substeps >= 1, "substeps", substeps,
+            "must be an integer >= 1")
+    rhs = gen.load("model_design_rhs")
+    info = gen.describe("model_design_rhs")
+    p = design_params(setup)
+    x0 = start.state()
+    nu, n = 2, n_intervals
+    rb = setup.robot
+    what = f"parking from ({fmt(start.x0)}, {fmt(start.y0)}, {fmt(start.phi0)})"
+
+    opti, big_t, xn, un, stages, pp = _parking_nlp(rhs, x0, n, 1, bounds, len(p))
+    guess, ug, t0 = _kinematic_guess(x0, n, rb, rb.r * bounds.w_max, t_guess)
     opti.set_initial(xn, guess)
     for k, xs in enumerate(stages):
-        opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3 * substeps, axis=1))
-    opti.set_initial(big_t, t_guess)
+        opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3, axis=1))
+    opti.set_initial(big_t, t0)
     opti.set_initial(un, ug)
-    opti.solver("ipopt", _ipopt_opts())
-    what = f"parking from ({fmt(start.x0)}, {fmt(start.y0)}, {fmt(start.phi0)})"
-    # continuation in the speed regularisation: the stiff rest dynamics (rate ~ 1/eps_v)
-    # are solved first with eps_v = 0.1 m/s, then tightened to the plant's value, each
-    # solve warm-started from the last (the plant's own eps_v decides the answer)
+    opti.solver("ipopt", _ipopt_opts(max_iter))
     eps_idx = list(info.input("p").labels).index("eps_v")
-    ladder = [e for e in (0.1, 0.03, 0.01, 3e-3) if e > p[eps_idx]] + [float(p[eps_idx])]
-    wall = 0.0
-    iters = 0
-    for eps in ladder:
+    eps_plant = float(p[eps_idx])
+    ladder = [e for e in EPS_LADDER if e > eps_plant] + [eps_plant]
+
+    def with_eps(eps: float) -> NDArray[np.float64]:
         pe = p.copy()
         pe[eps_idx] = eps
-        opti.set_value(pp, pe)
-        sol, stats, w = _solve(opti, f"{what} (eps_v = {fmt(eps)})")
+        return pe
+
+    opti.set_value(pp, with_eps(ladder[0]))
+    sol, stats, wall = _solve(opti, f"{what} (stage 1, eps_v = {fmt(ladder[0])})")
+    iters = int(stats["iter_count"])
+    o2, t2, x2, u2, st2, pp2 = _parking_nlp(rhs, x0, n, substeps, bounds, len(p))
+    x1 = np.asarray(sol.value(xn))
+    o2.set_initial(t2, sol.value(big_t))
+    o2.set_initial(x2, x1)
+    o2.set_initial(u2, sol.value(un))
+    for k, xs in enumerate(st2):
+        o2.set_initial(xs, np.repeat(x1[:, k + 1:k + 2], 3 * substeps, axis=1))
+    o2.solver("ipopt", _ipopt_opts(max_iter))
+    solved: list[dict[str, Any]] = []
+    best = None
+    for eps in ladder:
+        o2.set_value(pp2, with_eps(eps))
+        try:
+            sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(eps)})")
+        except OptimalControlError as exc:
+            solved.append({"eps_v": eps, "status": exc.status})
+            if best is None:
+                raise
+            break
         wall += w
         iters += int(stats["iter_count"])
-        opti.set_initial(sol.value_variables())
-    stats["iter_count"] = iters
-    # stage 2, the answer: multiple shooting with CVODES (BDF, adaptive: the stiff slip
-    # transients are resolved, so the optimiser cannot exploit a step's error), warm-started
-    # from the Radau solution; limited-memory Hessian (CVODES gives first-order sensitivities)
-    xs_, us_, hs_ = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("h")
-    integ = ca.integrator("interval", "cvodes",
-                          {"x": xs_, "p": ca.vertcat(us_, hs_), "ode": hs_ * rhs(xs_, us_, p)},
-                          0.0, 1.0, {"abstol": 1e-8, "reltol": 1e-8})
-    o2 = ca.Opti()
-    t2 = o2.variable()
-    x2 = o2.variable(nx, n + 1)
-    u2 = o2.variable(nu, n)
-    for k in range(n):
-        o2.subject_to(x2[:, k + 1] == integ(x0=x2[:, k], p=ca.vertcat(u2[:, k], t2 / n))["xf"])
-    o2.subject_to(x2[:, 0] == x0)
-    o2.subject_to(o2.bounded(-bounds.w_max, ca.vec(u2), bounds.w_max))
-    o2.subject_to(x2[0, n] ** 2 + x2[1, n] ** 2 <= SETTLE_POS_M ** 2)
-    o2.subject_to(o2.bounded(-SETTLE_PHI_RAD, x2[2, n], SETTLE_PHI_RAD))
-    o2.subject_to(x2[3:, n] == 0)
-    o2.subject_to(o2.bounded(0.05, t2, 120.0))
-    o2.minimize(t2)
-    # nodes from a CVODES forward run of the Radau inputs: every interval consistent, only
-    # the end condition is off
-    u1 = np.asarray(sol.value(un)).reshape(nu, n)
-    h1 = float(sol.value(big_t)) / n
-    xf = np.zeros((nx, n + 1))
-    xf[:, 0] = x0
-    for k in range(n):
-        xf[:, k + 1] = np.asarray(integ(x0=xf[:, k], p=np.r_[u1[:, k], h1])["xf"]).ravel()
-    o2.set_initial(t2, h1 * n)
-    o2.set_initial(x2, xf)
-    o2.set_initial(u2, u1)
-    o2.solver("ipopt", {**_ipopt_opts(max_iter=max_iter), "ipopt.tol": 1e-6,
-                        "ipopt.hessian_approximation": HESSIAN,
-                        "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5})
-    sol2, stats2, w2 = _solve(o2, what)
-    wall += w2
-    radau_t = float(sol.value(big_t))
-    stats = stats2
-    iters += int(stats2["iter_count"])
-    stats["iter_count"] = iters
-    t_opt = float(sol2.value(t2))
-    x = np.asarray(sol2.value(x2)).T
-    u = np.asarray(sol2.value(u2)).T.reshape(n, nu)
+        o2.set_initial(sol2.value_variables())
+        solved.append({"eps_v": eps, "status": str(stats["return_status"]),
+                       "t_opt_s": float(sol2.value(t2)), "iterations": int(stats["iter_count"])})
+        best = (eps, sol2, stats)
+    assert best is not None
+    eps_solved, sol, stats = best
+    t_opt = float(sol.value(t2))
+    x = np.asarray(sol.value(x2)).T
+    u = np.asarray(sol.value(u2)).T.reshape(n, nu)
     t = np.linspace(0.0, t_opt, n + 1)
-    defect = _replay(rhs, p, t, x, u)
+    defects = _replay(rhs, with_eps(eps_solved), t, x, u)
+    defect = float(np.max(defects))
     wheel = float(np.max(np.abs(u)))
     return OcpResult("parking", "model_design_rhs", str(stats["return_status"]),
-                     int(stats["iter_count"]), wall, t_opt, t, x, u,
+                     iters, wall, t_opt, t, x, u,
                      tuple(info.input("x").labels), tuple(info.input("u").labels), bounds,
                      defect, {"start": asdict(start),
                               "peak_wheel_speed_rad_s": wheel,
-                              "radau_guess_t_s": radau_t,
+                              "substeps": substeps, "eps_v_plant": eps_plant,
+                              "eps_v_solved": eps_solved,
+                              "plant_eps_v_reached": eps_solved == eps_plant,
+                              "continuation": solved,
+                              "replay_defect_per_state": dict(zip(info.input("x").labels,
+                                                                  defects.tolist())),
                               "final_position_error_m": float(math.hypot(x[-1, 0], x[-1, 1])),
                               "final_heading_error_rad": float(abs(x[-1, 2])),
                               "tolerance": {"position_m": SETTLE_POS_M,
@@ -516,7 +526,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--y0", type=float, default=d.y0)
     p.add_argument("--phi0", type=float, default=d.phi0)
     p.add_argument("--params", default=None, help="TOML parameter file ([robot], [traction])")
-    p.add_argument("--intervals", type=int, default=40, help="shooting intervals N")
+    p.add_argument("--intervals", type=int, default=16, help="shooting intervals N")
     p.add_argument("--w-max", type=float, default=None, help="wheel-speed bound [rad/s]")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=run)

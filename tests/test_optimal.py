@@ -52,3 +52,36 @@ def test_steady_turn_is_an_equilibrium_within_the_bounds(speed: float) -> None:
     limit = robot.m * speed**2 / tyre_peaks(tyre, robot).f3_peak_N
     assert r["tyre_limit_radius_m"] == pytest.approx(limit)
     assert 0.3 < r["radius_over_tyre_limit"] < 1.0
+
+
+@pytest.fixture(scope="module")
+def sec41() -> optimal.OcpResult:
+    return optimal.parking(Start())
+
+
+@pytest.mark.slow
+def test_parking_from_the_sec41_start_is_a_lower_bound(sec41: optimal.OcpResult) -> None:
+    from slipwmr.regulation import simulate_regulation
+
+    r = sec41
+    assert r.status in optimal.SUCCESS
+    assert math.hypot(r.x[-1, 0], r.x[-1, 1]) <= optimal.SETTLE_POS_M + 1e-6
+    assert abs(r.x[-1, 2]) <= optimal.SETTLE_PHI_RAD + 1e-6
+    assert np.max(np.abs(r.x[-1, 3:])) < 1e-6  # at rest
+    assert np.max(np.abs(r.u)) <= r.bounds.w_max + 1e-6
+    assert r.extra["eps_v_solved"] >= r.extra["eps_v_plant"]
+    assert r.extra["plant_eps_v_reached"] is (r.extra["eps_v_solved"] == r.extra["eps_v_plant"])
+    for law in ("corrected", "baseline"):
+        m = simulate_regulation(law, Start()).metrics
+        assert m["max_wheel_speed_rad_s"] <= r.bounds.w_max  # the same bound binds both
+        assert r.t_opt_s <= m["settle_time_s"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 16, known defect: the optimum slams the wheels "
+                   "and exploits the design plant's unbounded low-speed slip forces; 8 Radau "
+                   "steps per interval do not resolve those transients (measured pose defect "
+                   "4.7 cm / 0.34 rad at the Sec. 4.1 start)")
+def test_parking_discretisation_is_accurate(sec41: optimal.OcpResult) -> None:
+    d = sec41.extra["replay_defect_per_state"]
+    assert max(d["x0"], d["y0"]) < 1e-3 and d["phi"] < 1e-3
