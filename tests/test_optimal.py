@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -85,3 +86,13 @@ def test_parking_from_the_sec41_start_is_a_lower_bound(sec41: optimal.OcpResult)
 def test_parking_discretisation_is_accurate(sec41: optimal.OcpResult) -> None:
     d = sec41.extra["replay_defect_per_state"]
     assert max(d["x0"], d["y0"]) < 1e-3 and d["phi"] < 1e-3
+
+
+def test_cli_refuses_bad_input_and_writes_nothing(tmp_path: Any) -> None:
+    from slipwmr.cli import main
+
+    out = tmp_path / "o"
+    assert main(["optimal", "--intervals", "2", "--out", str(out)]) == 2
+    assert not out.exists()
+    assert main(["optimal", "--w-max", "-1", "--out", str(out)]) == 2
+    assert not out.exists()
