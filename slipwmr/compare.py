@@ -205,6 +205,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 def compare(quick: bool = True) -> dict[str, Any]:
     """The whole comparison (``quick``: 2 training and 2 test starts per regime)."""
+    from slipwmr.errors import OptimalControlError
     from slipwmr.optimal import Bounds, parking
 
     n_train, n_test = (2, 2) if quick else (4, 20)
@@ -220,10 +221,12 @@ def compare(quick: bool = True) -> dict[str, Any]:
         try:
             r = parking(t.start, Setup(traction=REGIMES[t.regime]), bounds)
             optimum[t.key()] = {"t_opt_s": r.t_opt_s, "status": r.status,
-                                "iterations": r.iterations, "solve_time_s": r.solve_time_s}
-        except Exception as exc:  # a failed solve is recorded, never a number
-            optimum[t.key()] = {"t_opt_s": None, "status": getattr(exc, "status", "error"),
-                                "error": str(exc)}
+                                "iterations": r.iterations, "solve_time_s": r.solve_time_s,
+                                "eps_v_solved": r.extra["eps_v_solved"],
+                                "replay_defect_per_state": r.extra["replay_defect_per_state"]}
+        except OptimalControlError as exc:  # a failed solve is recorded, never a number
+            optimum[t.key()] = {"t_opt_s": None, "status": exc.status,
+                                "error": str(exc).splitlines()[0]}
     doc["optimal"] = [{"task": asdict(t), **optimum[t.key()]} for t in test]
     summary: dict[str, dict[str, Any]] = {reg: {} for reg in REGIMES}
     lower_bound_violations = []
