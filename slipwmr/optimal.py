@@ -67,6 +67,8 @@ SETTLE_PHI_RAD = 0.01
 #: continuation in the speed regularisation eps_v [m/s] (the stiff rest dynamics, rate
 #: ~ 1/eps_v): each solve warm-starts the next, down to the plant's own eps_v
 EPS_LADDER = (0.1, 0.03, 0.01, 3e-3)
+#: the first rung (which must succeed) gets this many times the iteration budget
+FIRST_RUNG_FACTOR = 5
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -293,7 +295,8 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         n_intervals: shooting intervals ``N``.
         t_guess: initial guess of ``T`` (default: the pure-rolling path at 60 % speed).
         substeps: Radau steps per interval in stage 2.
-        max_iter: IPOPT iteration limit per solve.
+        max_iter: IPOPT iteration limit per rung of the continuation (the first rung,
+            stages 1 and 2, gets :data:`FIRST_RUNG_FACTOR` times it).
 
     Raises:
         InvalidParameterError: ``n_intervals < 4`` or ``substeps < 1``.
@@ -323,7 +326,7 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3, axis=1))
     opti.set_initial(big_t, t0)
     opti.set_initial(un, ug)
-    opti.solver("ipopt", _ipopt_opts(max_iter))
+    opti.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
     eps_idx = list(info.input("p").labels).index("eps_v")
     eps_plant = float(p[eps_idx])
     ladder = [e for e in EPS_LADDER if e > eps_plant] + [eps_plant]
@@ -343,10 +346,10 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     o2.set_initial(u2, sol.value(un))
     for k, xs in enumerate(st2):
         o2.set_initial(xs, np.repeat(x1[:, k + 1:k + 2], 3 * substeps, axis=1))
-    o2.solver("ipopt", _ipopt_opts(max_iter))
     solved: list[dict[str, Any]] = []
     best = None
     for eps in ladder:
+        o2.solver("ipopt", _ipopt_opts(max_iter if best else FIRST_RUNG_FACTOR * max_iter))
         o2.set_value(pp2, with_eps(eps))
         try:
             sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(eps)})")
