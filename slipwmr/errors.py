@@ -72,3 +72,17 @@ class UnknownFunctionError(InvalidParameterError):
         super().__init__(message)
         self.name = name
         self.known = known
+
+
+class OptimalControlError(SlipwmrError, RuntimeError):
+    """An optimal-control or NMPC solve failed or the problem is infeasible.
+
+    Attributes:
+        status: the solver's return status (e.g. ``"Infeasible_Problem_Detected"``).
+        stats: the solver statistics that were available (iterations, time).
+    """
+
+    def __init__(self, message: str, *, status: str = "", stats: Any = None) -> None:
+        super().__init__(message)
+        self.status = status
+        self.stats = stats if stats is not None else {}
