@@ -104,8 +104,7 @@ def run_tasks(law: str, task_list: Sequence[Task], gains: Mapping[str, float]
     """Run ``law`` with ``gains`` on every task (one engine batch per regime)."""
     from slipwmr.engine import simulate_batch
     from slipwmr.errors import SingularStateError
-    from slipwmr.regulation import BOUNDS, _loop, auto_substeps, check_start, metrics
-    from slipwmr.regulation import param_vectors
+    from slipwmr.regulation import BOUNDS, _loop, auto_substeps, check_start, metrics, param_vectors
 
     out: dict[int, dict[str, Any]] = {}
     for regime in sorted({t.regime for t in task_list}):
@@ -233,13 +232,13 @@ def compare(quick: bool = True) -> dict[str, Any]:
     for law in (SLIP_AWARE, BASELINE):
         tuned = tune(law, train, bounds.w_max)
         rows = run_tasks(law, test, tuned["gains"])
-        for t, r in zip(test, rows, strict=True):
+        for t, row in zip(test, rows, strict=True):
             t_opt = optimum[t.key()]["t_opt_s"]
-            r["settle_over_optimal"] = (r["settle_time_s"] / t_opt if r["success"] and t_opt
-                                        else None)
-            if r["success"] and t_opt is not None and r["settle_time_s"] < t_opt:
+            row["settle_over_optimal"] = (row["settle_time_s"] / t_opt
+                                          if row["success"] and t_opt else None)
+            if row["success"] and t_opt is not None and row["settle_time_s"] < t_opt:
                 lower_bound_violations.append({"law": law, "task": asdict(t),
-                                               "settle_time_s": r["settle_time_s"],
+                                               "settle_time_s": row["settle_time_s"],
                                                "t_opt_s": t_opt})
         doc["contenders"][law] = {**tuned, "test": [{"task": asdict(t), **r}
                                                     for t, r in zip(test, rows, strict=True)]}
