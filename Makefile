@@ -21,7 +21,7 @@ install: $(VENV)/.installed-run
 install-test: $(VENV)/.installed-test
 
 reproduce: $(VENV)/.installed-run
-	$(BIN)/slipwmr reproduce --out results/
+	$(BIN)/slipwmr reproduce --out results/reproduce
 
 test: $(VENV)/.installed-test
 	$(PYTHON) -m pytest

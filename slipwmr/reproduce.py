@@ -119,7 +119,10 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
 def add_parser(sub: Any) -> None:
     """Register ``slipwmr reproduce``."""
     p = sub.add_parser("reproduce", help="reproduce the paper's figures and metrics, and report")
-    p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
+    # beside results/regulate and results/turn (the other commands' defaults), not above
+    # them: an output folder is replaced as a whole
+    p.add_argument("--out", type=Path, default=Path("results/reproduce"),
+                   help="output folder (results/reproduce)")
     p.add_argument("--full", action="store_true",
                    help="also run the regulation grid of 192 starts (regulation/grid.json) and "
                         "the sweeps (sweeps/: regions of attraction of three laws on "

@@ -45,9 +45,9 @@ def test_readme_commands_on_a_fresh_clone(tmp_path: Path) -> None:
     _run([sys.executable, "-m", "venv", str(venv)], clone, env, 120)
     py = str(venv / "bin" / "python")
     _run([py, "-m", "pip", "install", "-q", "-e", "."], clone, env, 900)
-    # make reproduce
-    _run([str(venv / "bin" / "slipwmr"), "reproduce", "--out", "results/"], clone, env, 900)
-    out = clone / "results"
+    # the README's first command, as it is (its .venv is the one made above)
+    _run(["make", "reproduce"], clone, env, 900)
+    out = clone / "results" / "reproduce"
     pngs = [p.name for p in out.rglob("*.png")]
     for prefix in FIGURES:
         assert any(n.startswith(prefix) for n in pngs), f"no {prefix}*.png in {sorted(pngs)}"
