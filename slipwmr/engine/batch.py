@@ -25,7 +25,7 @@ from slipwmr.engine.run import (
     run_chunks,
 )
 from slipwmr.errors import InvalidParameterError
-from slipwmr.results import SimResult
+from slipwmr.results import BatchResult
 
 Params: TypeAlias = Mapping[str, Any] | ArrayLike | Sequence[Mapping[str, Any]] | None
 
@@ -165,7 +165,7 @@ def simulate_batch(
     w: ArrayLike | None = None,
     stop: StopFn | None = None,
     _single: bool = False,
-) -> list[SimResult]:
+) -> BatchResult:
     """Run many closed loops (initial states and/or parameter sets) in parallel.
 
     Runs are broadcast: ``x0`` of shape ``(n, nx)`` or ``(nx,)``, ``xc0`` and
@@ -193,7 +193,10 @@ def simulate_batch(
             results end after the chunk, with ``meta["stopped_early_at_s"]``.
 
     Returns:
-        One :class:`SimResult` per run, in run order (views of one array).
+        A :class:`~slipwmr.results.BatchResult`: one :class:`SimResult` per run, in run
+        order (views of one array; index or iterate it), stacked on demand into
+        ``(runs, samples, columns)`` arrays with a validity mask, ``to_xarray()``,
+        ``to_dataframe()``.
 
     Raises:
         DivergenceError: with ``on_divergence="raise"``.
@@ -243,4 +246,4 @@ def simulate_batch(
         for j, res in enumerate(results):
             if res.divergence is not None:
                 _raise_divergence(res, None if _single else j)
-    return results
+    return BatchResult(results)

@@ -386,9 +386,9 @@ def run_segmented(loop: Any, X0: NDArray[np.float64], XC0: NDArray[np.float64] |
     from slipwmr.results import GROUPS
 
     if stop is not None and USE_ENGINE_STOP and engine_has_stop():
-        return simulate_batch(loop, X0, XC0, dict(P), t_final, dt, substeps, record_every,
-                              bounds, on_divergence="truncate", progress=False,
-                              n_threads=n_threads, stop=stop)  # type: ignore[call-arg]
+        return list(simulate_batch(loop, X0, XC0, dict(P), t_final, dt, substeps,
+                                   record_every, bounds, on_divergence="truncate",
+                                   progress=False, n_threads=n_threads, stop=stop))
     n = X0.shape[0]
     row_dt = dt * record_every
     n_rows = int(round(t_final / row_dt))
