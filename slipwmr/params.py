@@ -78,6 +78,11 @@ def check_finite(obj: object) -> None:
                 "(larger values overflow the quantities derived from it)")
 
 
+def fmt_num(value: float | None, spec: str = ".4g") -> str:
+    """``format(value, spec)``, or ``"n/a"`` for a metric that is undefined (``None``)."""
+    return "n/a" if value is None else format(value, spec)
+
+
 def require(cond: bool, name: str, value: object, rule: str) -> None:
     """Raise :class:`InvalidParameterError` naming ``name``, ``value``, ``rule`` unless ``cond``."""
     if not cond:

@@ -18,6 +18,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from slipwmr.params import fmt_num
+
 #: Fig. 2's friction coefficients and slip grids: the caller evaluates the tyre curves
 #: (``slipwmr.turning.tyre_curves(tyre, robot, -FIG02_SA, FIG02_SR)``) on them
 FIG02_MUS: tuple[float, ...] = (0.7, 0.3)
@@ -170,7 +172,7 @@ def fig12_references(path: Path, runs: Mapping[str, TurnRunLike]) -> Path:
         res = run.result
         m = run.metrics
         a.plot(res.column("x_c"), res.column("y_c"),
-               label=f"{name}: R = {m['steady_radius_m']:.3f} m")
+               label=f"{name}: R = {fmt_num(m['steady_radius_m'], '.3f')} m")
         b.plot(res.t, res.column("F3") / m["f3_peak_N"], label=name)
     first = next(iter(runs.values()))
     if "pure_rolling" in runs:

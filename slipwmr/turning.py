@@ -60,6 +60,7 @@ from slipwmr.params import (  # the dataclasses live in params; re-exported from
     RobotParams,
     check_work,
     fmt,
+    fmt_num,
     full_plant_params,
     load_config,
     require,
@@ -532,8 +533,8 @@ def reproduce(out: Path, note: Any = print) -> dict[str, Any]:
         for r in rows:
             r["meets_bars"] = all(r["bars"].values())
         note(f"turn mu = {fmt(metrics['mu'])}, v = 2 m/s: |F3|/peak = "
-             f"{metrics['f3_steady_over_peak']:.4f}, radius / limit = "
-             f"{metrics['radius_over_limit']:.4f}; grid: "
+             f"{fmt_num(metrics['f3_steady_over_peak'], '.4f')}, radius / limit = "
+             f"{fmt_num(metrics['radius_over_limit'], '.4f')}; grid: "
              f"{sum(r['meets_bars'] for r in rows)}/{len(rows)} meet the bars")
         printed = simulate_turn(tyre.mu, 2.0, robot=robot, tyre=tyre, sim=sim,
                                 controller="eq66_printed").metrics
@@ -586,8 +587,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"turn grid: {len(rows) - len(failed)}/{len(rows)} runs meet every bar"
               + (f"; failing (mu, v): {failed}" if failed else ""))
     print(f"turn: mu = {fmt(m['mu'])}, v = {fmt(m['speed_m_s'])} m/s: |F3|/peak = "
-          f"{m['f3_steady_over_peak']:.4f}, radius {m['steady_radius_m']:.4f} m (limit "
-          f"{m['radius_limit_m']:.4f} m), speed rms {m['speed_rms_error_m_s']:.2e} m/s, "
-          f"observer rms {m['observer_rms_error_N']:.3f} N, wall {m['wall_time_s']:.2f} s "
+          f"{fmt_num(m['f3_steady_over_peak'], '.4f')}, radius "
+          f"{fmt_num(m['steady_radius_m'], '.4f')} m (limit "
+          f"{fmt_num(m['radius_limit_m'], '.4f')} m), speed rms "
+          f"{fmt_num(m['speed_rms_error_m_s'], '.2e')} m/s, "
+          f"observer rms {fmt_num(m['observer_rms_error_N'], '.3f')} N, wall "
+          f"{m['wall_time_s']:.2f} s "
           f"-> {out}")
     return 0

@@ -204,3 +204,15 @@ def test_unwritable_out_exits_2_even_as_root(tmp_path: Path, capsys: pytest.Capt
     assert cli.main([cmd, *FAST.get(cmd, []), "--out", str(tmp_path / "o")]) == 2
     assert "Permission denied" in _one_line_error(capsys)
     assert not (tmp_path / "o").exists()
+
+
+def test_turn_too_short_to_fit_a_radius_exits_0_and_says_n_a(tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]
+                                                              ) -> None:
+    """A 0.1 s turn has no steady phase: its radius is undefined, written as null, shown
+    as n/a (it used to crash the figure code with a None format)."""
+    out = tmp_path / "t"
+    assert cli.main(["turn", "--t-final", "0.1", "--out", str(out)]) == 0
+    assert "radius n/a" in capsys.readouterr().out
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["steady_radius_m"] is None and (out / "fig12_references.png").is_file()

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from slipwmr.errors import DivergenceError, InvalidParameterError
-from slipwmr.params import RegulationGains, RobotParams, load_toml, override
+from slipwmr.params import RegulationGains, RobotParams, fmt_num, load_toml, override
 from slipwmr.world.params import WORLD_SECTIONS, world_from_dict
 from slipwmr.world.run import RobotRegulation, RobotTurning, simulate_regulation, simulate_turn
 
@@ -127,7 +127,8 @@ def turn(args: argparse.Namespace) -> int:
                          error_estimate=True)
     m = run_.metrics
     _write(args.out, run_.result, m)
-    print(f"turn --world robot: mu {mu}, v {speed}: radius {m['steady_radius_m']:.4g} m "
-          f"({m['radius_over_limit']:.4f} x limit), |F3| {m['f3_steady_over_peak']:.4f} x peak, "
+    print(f"turn --world robot: mu {mu}, v {speed}: radius {fmt_num(m['steady_radius_m'])} m "
+          f"({fmt_num(m['radius_over_limit'], '.4f')} x limit), |F3| "
+          f"{fmt_num(m['f3_steady_over_peak'], '.4f')} x peak, "
           f"{time.perf_counter() - t0:.1f} s -> {args.out}")
     return 0
