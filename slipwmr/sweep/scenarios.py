@@ -147,7 +147,7 @@ def plan_regulation(spec: SweepSpec) -> list[RunPlan]:
     mismatch = any(a.mismatch for a in spec.axes)
     plabels = gen.describe("model_design_rhs").input("p").labels
     gname = "gains_b" if law == "baseline" else "gains"
-    gfun = "regulation_baseline" if law == "baseline" else f"regulation_control_{law}"
+    gfun = R.CONTROLLERS[law]  # the law's own emitted controller (its gains' labels)
     glabels = gen.describe(gfun).input(gname).labels
     # the fast path needs every label to be a field of the sections (else param_vectors)
     fields_ = {*vars(base.robot), *vars(base.traction),

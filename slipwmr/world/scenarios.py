@@ -147,13 +147,24 @@ def _hold(run: Any, new: Any, hold: Any, buf: Any, delay: int) -> tuple[Any, Any
     return ca.if_else(run, new, hold), buf
 
 
+#: the emitted law of each regulation law name (named in full, so ``slipwmr describe --eq``
+#: finds the uses; ``phased`` is the ideal world's phased corrected law)
+REGULATION_LAWS: dict[str, str] = {"corrected": "regulation_control_corrected",
+                                   "derived": "regulation_control_derived",
+                                   "paper": "regulation_control_paper",
+                                   "phased": "regulation_control_phased"}
+#: the emitted controller of each turning controller name
+TURNING_CONTROLLERS: dict[str, str] = {"esc": "turning_controller",
+                                       "eq66_printed": "turning_controller_eq66_printed"}
+
+
 def regulation_controller(law: str, p_design: Mapping[str, float], gains: Mapping[str, float],
                           n_control: int, delay: int) -> Block:
     """``regulation_control_<law>`` sampled every ``n_control`` ticks, ZOH, optional delay.
 
     State ``[count, w_cmd1, w_cmd2, buf1, buf2]``; output the applied wheel-speed commands.
     """
-    name = f"regulation_control_{law}"
+    name = REGULATION_LAWS[law]
     ctl = gen.load(name)
     npd, ng = ctl.numel_in(1), ctl.numel_in(2)
     xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 5)
@@ -191,7 +202,7 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
     (``robot_premanoeuvre``: turn in place to ``target``) until it reports done.
     State ``[count, F1, F2, buf1, buf2, latched, pre_active, pre_target, clocks...]``.
     """
-    name = f"regulation_control_{law}"  # "phased": helper B's phased corrected law
+    name = REGULATION_LAWS[law]  # "phased": the ideal world's phased corrected law
     ctl, term = gen.load(name), gen.load("robot_terminal")
     phased = "xc" in ctl.name_in()  # the phased corrected law: its clocks join xk
     nxc = ctl.numel_in("xc") if phased else 0
@@ -263,8 +274,7 @@ def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDA
     measurements (measured to fail: the held ``zeta`` turns the switching into bursts).
     State ``[count, tau1, tau2, buf1, buf2, xc]``.
     """
-    ctl = gen.load("turning_controller" if controller == "esc"
-                   else f"turning_controller_{controller}")
+    ctl = gen.load(TURNING_CONTROLLERS[controller])
     dyn = gen.load("turning_controller_dynamics")
     npf, ng = ctl.numel_in(2), ctl.numel_in(3)
     xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 8)
