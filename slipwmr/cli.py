@@ -20,7 +20,7 @@ import os
 import signal
 import sys
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from types import FrameType
 
 from slipwmr.errors import (
@@ -129,8 +129,12 @@ _SIGNALLED: list[int] = []
 
 
 @contextmanager
-def _interrupts() -> Iterator[None]:
+def _interrupts(ignore_after: bool = False) -> Iterator[None]:
     """SIGINT and SIGTERM raise ``KeyboardInterrupt`` and are remembered.
+
+    With ``ignore_after`` (the console script) they are ignored from the end of the
+    block on instead of restored: a signal on the way out must not print a traceback or
+    kill the process after its outputs are complete.
 
     Remembered because a ``KeyboardInterrupt`` raised inside a CasADi (SWIG) call can
     surface as another exception (``SystemError``, or ``NotImplementedError`` from the
@@ -151,7 +155,7 @@ def _interrupts() -> Iterator[None]:
         yield
     finally:
         for s, h in old.items():
-            signal.signal(s, h)
+            signal.signal(s, signal.SIG_IGN if ignore_after else h)
 
 
 INTERRUPTED = ("slipwmr: interrupted; nothing partial was written (an earlier result is left "
@@ -186,17 +190,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     Every error ends in one line on stderr (set ``SLIPWMR_DEBUG=1`` for the traceback of
     an unexpected one).
     """
-    rc = _run(argv)
-    if argv is None:  # the console script: an interrupt from here on must not print a
-        for sig in (signal.SIGINT, signal.SIGTERM):  # traceback on the way out
-            with suppress(ValueError):
-                signal.signal(sig, signal.SIG_IGN)
-    return rc
+    return _run(argv)
 
 
 def _run(argv: Sequence[str] | None) -> int:
     try:
-        with _interrupts():
+        with _interrupts(ignore_after=argv is None):
             args = build_parser().parse_args(argv)
             return int(args.func(args))
     except KeyboardInterrupt:
