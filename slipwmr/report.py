@@ -191,6 +191,13 @@ CAPTIONS: dict[str, FigureInfo] = {
        for axis in ("start_x0", "start_y0", "start_phi0", "turning_speed", "tyre_mu",
                     "mismatch_robot_m", "mismatch_robot_I", "mismatch_traction_alpha",
                     "mismatch_traction_beta")},
+    "fig_world_comparison": FigureInfo(
+        "The ideal and the robot world side by side (ours): (a) |P_o| and (b) |phi| of the "
+        "corrected regulation law from the Sec. 4.1 start; (c) |F3| / peak and (d) the "
+        "radius v/|phi'| over the tyre limit of the turning ESC at mu 0.3, 2 m/s; dotted: "
+        "the bars",
+        "where the robot's curves leave the ideal ones (the terminal phase in (a), (b); the "
+        "sampled, noisy radius in (d)) and that both still end inside the bars"),
     "anim_regulation": FigureInfo(
         "Animation (slipwmr animate) of the Sec. 4.1 run with the corrected law: top view "
         "and a close-up that follows the robot, wheel velocities with the lateral slip "
@@ -499,6 +506,88 @@ def turning_claims(main: Metrics, grid: list[Metrics] | None,
             verdict=HOLDS if len(ok) == len(grid) else FAILS,
             evidence="turning/grid.json", part="turning"))
     return rows
+
+
+def _rw_worlds(side: Metrics, scenario: str) -> str:
+    keys = (("final_position_error_m", "m", "position"), ("final_heading_error_rad", "rad",
+            "heading")) if scenario == "regulation" else (
+        ("radius_over_limit", "", "radius / limit"), ("f3_steady_over_peak", "", "|F3| / peak"))
+    return "; ".join(
+        f"{world}: " + ", ".join(f"{label} {_fmt(side[world].get(k), unit)}"
+                                 for k, unit, label in keys)
+        + ("" if side[world].get("meets_bar") else " (misses the bar)")
+        for world in ("ideal", "robot") if world in side)
+
+
+def robot_world_claims(doc: Metrics) -> list[Claim]:
+    """Robot-world claims (ours) from ``robot_world/summary.json``.
+
+    Args:
+        doc: :func:`slipwmr.world.report.load_summary` of the report folder (what
+            :func:`slipwmr.world.report.robot_world_section` wrote).
+    """
+    side, limits = doc["side_by_side"], doc.get("limits", {})
+    fig = (doc["figure"],) if doc.get("figure") else ()
+    ev = "robot_world/summary.json, robot_world/{regulation,turning}_{ideal,robot}.json"
+    rows = [
+        Claim(claim="(ours) The default regulation law (corrected) reaches the goal in the "
+                    "robot world (100 Hz, one-sample delay, drive limits, encoders, IMU, motion "
+                    "capture, full Magic Formula plant): <= 2 cm and <= 0.02 rad from the Sec. 4.1 "
+                    "start",
+              section="4.1, beyond the paper (issue 13)",
+              result=_rw_worlds(side["regulation"], "regulation"),
+              verdict=HOLDS if side["regulation"]["robot"]["meets_bar"] else FAILS,
+              evidence=ev, part="robot world", figures=fig),
+        Claim(claim="(ours) The turning ESC holds the friction limit in the robot world (1 kHz, "
+                    "one-sample delay, torque limits, sensors): radius <= 1.05 x the tyre limit "
+                    "and |F3| >= 0.95 x peak at mu 0.3, 2 m/s",
+              section="4.2, beyond the paper (issue 13)",
+              result=_rw_worlds(side["turning"], "turning"),
+              verdict=HOLDS if side["turning"]["robot"]["meets_bar"] else FAILS,
+              evidence=ev, part="robot world", figures=fig)]
+    for scenario, default_hz, law in (("regulation", 100.0, "regulation law"),
+                                      ("turning", 1000.0, "turning ESC")):
+        lim = limits.get(scenario) or {}
+        rate, noise = lim.get("rate"), lim.get("noise")
+        ok = bool(rate and noise and rate["limit"] < default_hz and noise["limit"] > 1.0)
+        rows.append(Claim(
+            claim=f"(ours) The {law} has margin in the robot world: it still meets its bar at a "
+                  f"slower control rate than the default {default_hz:g} Hz and at more than the "
+                  "default sensor noise",
+            section="beyond the paper (issue 13, bisection)",
+            result=_rw_limit_text(rate, noise),
+            verdict=HOLDS if ok else FAILS,
+            evidence="robot_world/limits.json (every trial, the bars, the method)",
+            part="robot world"))
+    return rows
+
+
+def _rw_limit_text(rate: Metrics | None, noise: Metrics | None) -> str:
+    if not rate or not noise:
+        return "not searched: the law misses its bar at the robot world's defaults"
+
+    def one(r: Metrics, unit: str) -> str:
+        if not r["bracketed"]:
+            return f"still meets it at {_fmt(r['limit'])}{unit} (the end of the range)"
+        return f"{_fmt(r['limit'])}{unit} (fails at {_fmt(r['bracket'][1])}{unit})"
+
+    return (f"slowest rate {one(rate, ' Hz')}; largest noise scale {one(noise, ' x')}")
+
+
+def robot_world_table(doc: Metrics) -> list[str]:
+    """Markdown lines: the robot world's limits table (for :func:`write`'s ``extra_md``)."""
+    lines = ["### Robot world: limits of each law (bisection, robot_world/limits.json)", "",
+             "| law | slowest control rate [Hz] | fails at [Hz] | largest noise scale | "
+             "fails at |", "|---|---|---|---|---|"]
+    for scenario, law in (("regulation", "regulation, corrected"), ("turning", "turning, ESC")):
+        lim = doc.get("limits", {}).get(scenario) or {}
+        rate, noise = lim.get("rate"), lim.get("noise")
+        if not rate or not noise:
+            lines.append(f"| {law} | n/a | n/a | n/a | n/a |")
+            continue
+        lines.append(f"| {law} | {_fmt(rate['limit'])} | {_fmt(rate['bracket'][1])} | "
+                     f"{_fmt(noise['limit'])} | {_fmt(noise['bracket'][1])} |")
+    return lines
 
 
 # --- layout -------------------------------------------------------------------------------

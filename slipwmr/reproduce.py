@@ -5,6 +5,7 @@ Steps (each timed, shown on stderr as it runs):
 1. the paper check summary, read from ``generated/paper_check.json`` (no SymPy);
 2. the regulation scenario of Sec. 4.1 with each law (``DIR/regulation/``);
 3. the turning scenario of Sec. 4.2 with the references (``DIR/turning/``), Fig. 2;
+   then the robot world: ideal vs robot, limits by bisection (``DIR/robot_world/``);
 4. one animation of each scenario (``slipwmr animate``; GIFs in their run folders);
 5. ``DIR/report.md`` and a self-contained ``DIR/report.html``.
 
@@ -80,7 +81,7 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
 def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, Any]:
     from slipwmr import regulation, turning
 
-    prog = progress or _Progress(6 if full else 5)
+    prog = progress or _Progress(7 if full else 6)
     prog.start("paper check (generated/paper_check.json)")
     items = paper_check()
     errata = [i for i in items if i["verdict"] != "holds"]
@@ -91,6 +92,10 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
     reg = regulation.reproduce(out / "regulation", note, grid=full)
     prog.start("turning, Sec. 4.2, with references")
     turn = turning.reproduce(out / "turning", note)
+    prog.start("robot world: ideal vs robot, limits of rate and noise by bisection")
+    from slipwmr.world.report import robot_world_section
+
+    robot = robot_world_section(out, note)
     sweeps = None
     if full:
         from slipwmr.sweep import reproduce as sweep_reproduce
@@ -104,9 +109,11 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
             *report.regulation_claims(reg["by_law"], reg["default_law"], reg.get("grid")),
             *report.phase_claims(reg.get("long_run"), reg.get("small_heading")),
             *report.turning_claims(turn["main"], turn.get("grid"), turn.get("speed_law_paper")),
+            *report.robot_world_claims(robot),
             *(report.sweep_claims(sweeps) if sweeps is not None else [])]
     figures = report.figure_files(out)
-    md, page = report.write(out, rows, figures, errata)
+    md, page = report.write(out, rows, figures, errata,
+                            extra_md=lambda: report.robot_world_table(robot))
     (out / "claims.json").write_text(json.dumps([r.__dict__ for r in rows], indent=2) + "\n")
     total = prog.finish()
     summary = {"report_md": str(md), "report_html": str(page), "figures": [str(f) for f in figures],
