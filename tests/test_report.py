@@ -217,7 +217,8 @@ def test_reproduce_verdicts_are_recomputed_from_the_files(rep: Path) -> None:
     phases = json.loads((rep / "regulation" / "phases.json").read_text())
     rows = [*R.paper_check_claim(items), *R.regulation_claims(by_law, "corrected"),
             *R.phase_claims(phases["long_run"], phases["small_heading"]),
-            *R.turning_claims(main, grid, printed)]
+            *R.turning_claims(main, grid, printed),
+            *R.robot_world_claims(json.loads((rep / "robot_world" / "summary.json").read_text()))]
     claims = json.loads((rep / "claims.json").read_text())
     assert [(c["claim"], c["verdict"]) for c in claims] == [(r.claim, r.verdict) for r in rows]
     md = (rep / "report.md").read_text()
