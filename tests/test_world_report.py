@@ -11,6 +11,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from slipwmr import report as R
@@ -120,3 +121,20 @@ def test_reproduce_robot_world_section(tmp_path_factory: pytest.TempPathFactory)
               if c["part"] == "robot world"]
     assert [c["verdict"] for c in claims] == [c.verdict for c in R.robot_world_claims(doc)]
     assert "Robot world: limits of each law" in (rep / "report.md").read_text()
+
+
+@pytest.mark.slow
+def test_continuous_mode_runs_the_law_inside_the_rk4_stages_and_parks() -> None:
+    from slipwmr.world import run as W
+    from slipwmr.world.params import Control, World
+
+    cfg = W.RobotRegulation(world=World(control=Control(mode="continuous")))
+    loop, _ = W.regulation_loop("corrected", cfg.resolved(), np.array([-2, -1, 1.57, 0, 0, 0,
+                                                                        0, 0, 0, 0.0]))
+    assert loop.continuous and loop.name.endswith("_continuous")
+    m = W.simulate_regulation("corrected", world="robot", robot_cfg=cfg).metrics
+    assert m["control_mode"] == "continuous" and m["control_rate_hz"] is None
+    assert m["control_delay_samples"] == 0
+    assert WR.regulation_ok(m), (m["final_position_error_m"], m["final_heading_error_rad"])
+    sampled = W.simulate_regulation("corrected", world="robot").metrics
+    assert m["final_heading_error_rad"] != sampled["final_heading_error_rad"]

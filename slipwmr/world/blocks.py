@@ -100,6 +100,7 @@ class WorldLoop:
     units: Mapping[str, tuple[str, ...]]
     ts: float
     substeps: int
+    continuous: bool = False
 
     @property
     def sources(self) -> dict[str, str]:
@@ -122,7 +123,7 @@ def _rk4(f: Any, x: Any, h: float, n: int) -> Any:
 
 def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block,
              sensors: Block, *, ts: float, substeps: int, name: str = "world",
-             continuous: ca.Function | None = None) -> WorldLoop:
+             continuous: bool = False) -> WorldLoop:
     """Chain the five blocks into one tick Function (see the module docstring).
 
     Args:
@@ -130,9 +131,13 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
         ts: tick period [s] (the servo / sensor period).
         substeps: RK4 steps per tick.
         name: loop name.
-        continuous: optional ``(x_aug, P) -> xdot_aug`` replacing the whole chain
-            (``mode = "continuous"``: law and servo inside the RK4 stages); the
-            discrete blocks are then only used for the recorded sensor rows.
+        continuous: ``mode = "continuous"``: estimator, controller and actuators are
+            evaluated inside every RK4 stage, on the stage's TRUE plant state (the first
+            ``nx - 2`` entries of ``y`` replaced by ``x[:nx-2]``: pose, slip and wheel
+            speeds; the rest of ``y``, e.g. the IMU, as sensed at the tick); their
+            discrete states advance once per tick, from the true state at the tick. The
+            controller must then be built with one tick per sample and no delay. The
+            sensors still run and are recorded, but the law does not read them.
 
     Raises:
         InvalidParameterError: ports that do not fit together.
@@ -158,21 +163,32 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
     if na < 2:
         raise InvalidParameterError("actuator state must end with the applied torques")
     u_prev = xa[na - 2:]
-    y, xs_next = sensors.fn(x, xs, u_prev, w, psn)
-    if ne:
-        xhat, xe_next = estimator.fn(y, xe, u_prev, pe)
-    else:
-        xhat, xe_next = estimator.fn(y), ca.SX(0, 1)
-    cmd, xk_next = controller.fn(xhat, xk, pc)
-    u, xa_next = actuators.fn(cmd, y, xa, pa)
-    if continuous is None:
+    y_sensed, xs_next = sensors.fn(x, xs, u_prev, w, psn)
+    n_true = nx - 2  # the plant state less the wheel angles
+
+    def chain(yy: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
+        if ne:
+            xh, xe_n = estimator.fn(yy, xe, u_prev, pe)
+        else:
+            xh, xe_n = estimator.fn(yy), ca.SX(0, 1)
+        c, xk_n = controller.fn(xh, xk, pc)
+        uu, xa_n = actuators.fn(c, yy, xa, pa)
+        return xh, xe_n, c, xk_n, uu, xa_n
+
+    def truth(z: Any) -> Any:
+        return ca.vertcat(z[:n_true], y_sensed[n_true:])
+
+    y = truth(x) if continuous else y_sensed
+    xhat, xe_next, cmd, xk_next, u, xa_next = chain(y)
+    if not continuous:
         x_next = _rk4(lambda z: plant.fn(z, u, pp), x, ts / substeps, substeps)
     else:
-        x_next = _rk4(lambda z: continuous(z, Ps), x, ts / substeps, substeps)
+        x_next = _rk4(lambda z: plant.fn(z, chain(truth(z))[4], pp), x, ts / substeps,
+                      substeps)
     xd_next = ca.vertcat(xs_next, xk_next, xa_next, xe_next)
     tick = ca.Function(f"{name}_tick", [x, xd, w, t, Ps], [x_next, xd_next, u],
                        ["x", "xd", "w", "t", "P"], ["x_next", "xd_next", "u"])
-    sig = [y, cmd]
+    sig = [y_sensed, cmd]
     sig_labels = [*sensors.out_labels, *controller.out_labels]
     sig_units = [*sensors.out_units, *controller.out_units]
     avail = {"x": x, "u": u, "xhat": xhat, "xk": xk, "xd": xd, "y": y, "p_plant": pp,
@@ -210,7 +226,7 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
     xd0 = np.concatenate([sensors.state0, controller.state0, actuators.state0,
                           estimator.state0])
     return WorldLoop(name, blocks, tick, rows, nx, nxd, nw, P, xd0, labels, units, ts,
-                     substeps)
+                     substeps, continuous)
 
 
 def names_in(fn: ca.Function) -> Sequence[str]:

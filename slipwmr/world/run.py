@@ -100,6 +100,9 @@ def regulation_loop(law: str, cfg: RobotRegulation, x_start: np.ndarray,
         "estimator": sc.pass_through_estimator(),
     }
     c = w.control
+    cont = c.mode == "continuous"
+    if cont:  # the law inside every RK4 stage: one tick per sample, no computation delay
+        n_c, c = 1, replace(c, delay_samples=0)
     if w.actuators.drive == "servo":
         blocks["controller"] = sc.regulation_controller(law, model, asdict(cfg.gains), n_c,
                                                         c.delay_samples)
@@ -113,11 +116,8 @@ def regulation_loop(law: str, cfg: RobotRegulation, x_start: np.ndarray,
                  math.copysign(math.pi / 2, x_start[2]), c.premanoeuvre_rate))
         blocks["actuators"] = sc.force_drive(w, model)
     blocks.update(swap or {})
-    if w.control.mode == "continuous":
-        raise InvalidParameterError(
-            "control.mode = 'continuous' in the robot world: use world='ideal' (the law "
-            "inside every RK4 stage on the design plant); the robot world samples")
-    loop = assemble(**blocks, ts=w.actuators.ts, substeps=sub, name=f"world_reg_{law}")
+    loop = assemble(**blocks, ts=w.actuators.ts, substeps=sub, continuous=cont,
+                    name=f"world_reg_{law}" + ("_continuous" if cont else ""))
     return loop, {"controller_model": model, "n_control_ticks": n_c, "n_mocap_ticks": n_m,
                   "stiff_rate_1_s": rate}
 
@@ -179,7 +179,8 @@ def _regulation_result(law: str, cfg: RobotRegulation, x0: np.ndarray,
 
     loop, info = regulation_loop(law, cfg, x0, swap)
     if substeps is not None and substeps != loop.substeps:
-        loop = assemble(**loop.blocks, ts=loop.ts, substeps=substeps, name=loop.name)
+        loop = assemble(**loop.blocks, ts=loop.ts, substeps=substeps, name=loop.name,
+                        continuous=loop.continuous)
     n_ticks = round(cfg.t_final / loop.ts)
     noise = noise_rows(int(cfg.world.sensors.seed), n_ticks, loop.nw)
     res = run(loop, x0, cfg.t_final, cfg.record_every, noise, bounds=BOUNDS,
@@ -189,8 +190,10 @@ def _regulation_result(law: str, cfg: RobotRegulation, x0: np.ndarray,
 
 def _world_fields(w: World, default_rate: float, loop: WorldLoop, info: Mapping[str, Any]
                   ) -> dict[str, Any]:
-    return {"world": "robot", "control_rate_hz": w.control_rate(default_rate),
-            "control_delay_samples": w.control.delay_samples, "control_mode": w.control.mode,
+    cont = w.control.mode == "continuous"  # the law inside the RK4 stages: no rate, no delay
+    return {"world": "robot", "control_rate_hz": None if cont else w.control_rate(default_rate),
+            "control_delay_samples": 0 if cont else w.control.delay_samples,
+            "control_mode": w.control.mode,
             "tick_hz": 1.0 / loop.ts, "rk4_substeps_per_tick": loop.substeps,
             "settings": w.as_dict(), "sources": loop.sources,
             "controller_model_used": dict(info["controller_model"]),
