@@ -544,7 +544,8 @@ def robot_world_claims(doc: Metrics) -> list[Claim]:
               section="4.2, beyond the paper (issue 13)",
               result=_rw_worlds(side["turning"], "turning"),
               verdict=HOLDS if side["turning"]["robot"]["meets_bar"] else FAILS,
-              evidence=ev, part="robot world", figures=fig)]
+              evidence=ev + "; panels (c), (d) of the figure of the claim above",
+              part="robot world")]
     for scenario, default_hz, law in (("regulation", 100.0, "regulation law"),
                                       ("turning", 1000.0, "turning ESC")):
         lim = limits.get(scenario) or {}

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reproduced_once import reproduced
 
 from slipwmr import report as R
 from slipwmr.world import report as WR
 from slipwmr.world.params import Sensors
-from reproduced_once import reproduced
 
 
 def _threshold(limit: float, calls: list[float]):  # type: ignore[no-untyped-def]

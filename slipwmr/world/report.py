@@ -172,7 +172,8 @@ def figure(out: Path, runs: Mapping[str, Any], peak_n: float, limit_m: float) ->
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 2, figsize=(10, 7), constrained_layout=True)
-    style = {"ideal": {"color": "C0"}, "robot": {"color": "C3", "alpha": 0.8}}
+    style: dict[str, dict[str, Any]] = {"ideal": {"color": "C0"},
+                                        "robot": {"color": "C3", "alpha": 0.8}}
     for world in ("ideal", "robot"):
         r = runs[f"regulation_{world}"].result
         ax[0, 0].semilogy(r.t, np.hypot(r["x0"], r["y0"]) + 1e-9, label=world, **style[world])

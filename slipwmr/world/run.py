@@ -340,7 +340,8 @@ def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
         "actuators": sc.torque_drive(w),
     }
     blocks.update(swap or {})
-    loop = assemble(**blocks, ts=w.actuators.ts, substeps=substeps, name=f"world_turn_{controller}")
+    loop = assemble(**blocks, ts=w.actuators.ts, substeps=substeps, continuous=False,
+                    name=f"world_turn_{controller}")
     n_ticks = round(sim.t_final / loop.ts)
     noise = noise_rows(int(w.sensors.seed), n_ticks, loop.nw)
     t0 = time.perf_counter()
