@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import ast
 import fnmatch
-import hashlib
 import json
 import os
 import re
@@ -102,17 +101,7 @@ def index(directory: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     if rec is None:
         raise StaleGeneratedError(f"{d / gen.MANIFEST}: records no {FILE}; {gen.FIX}",
                                   path=str(d / gen.MANIFEST), cause="missing file")
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError as exc:
-        raise StaleGeneratedError(f"{path}: missing file listed in the manifest; {gen.FIX}",
-                                  path=str(path), cause="missing file") from exc
-    got = hashlib.sha256(data).hexdigest()
-    if got != rec:
-        raise StaleGeneratedError(f"{path}: hash mismatch (sha256 {got[:12]}… vs {rec[:12]}… "
-                                  f"in the manifest); {gen.FIX}", path=str(path),
-                                  cause="hash mismatch")
-    out: dict[str, Any] = json.loads(data)
+    out: dict[str, Any] = json.loads(gen.read_verified(path, rec, "the equation index"))
     return out
 
 

@@ -309,20 +309,36 @@ def check_casadi_version(directory: str | os.PathLike[str] | None = None) -> Non
             path=str(d / MANIFEST), cause="casadi version")
 
 
-def _verified_path(name: str, directory: str | os.PathLike[str] | None) -> Path:
-    d, entry = _entry(name, directory)
-    path = d / entry["file"]
+def read_verified(path: Path, sha256: str, what: str = "the file") -> bytes:
+    """The bytes of a file of ``generated/``, checked against the manifest's ``sha256``.
+
+    Args:
+        path: the file.
+        sha256: the hash the manifest records for it.
+        what: what an edit means, for the message (``"the verdicts"``, ...).
+
+    Raises:
+        StaleGeneratedError: the file is missing (cause ``"missing file"``) or its bytes
+            differ from the recorded hash (cause ``"hash mismatch"``).
+    """
     try:
         data = path.read_bytes()
     except FileNotFoundError as exc:
         raise StaleGeneratedError(f"{path}: missing file listed in the manifest; {FIX}",
                                   path=str(path), cause="missing file") from exc
     got = hashlib.sha256(data).hexdigest()
-    if got != entry["sha256"]:
+    if got != sha256:
         raise StaleGeneratedError(
-            f"{path}: hash mismatch (sha256 {got[:12]}… vs {entry['sha256'][:12]}… in the "
-            f"manifest: the file was edited or is from another derivation); {FIX}",
-            path=str(path), cause="hash mismatch")
+            f"{path}: hash mismatch (sha256 {got[:12]}… vs {sha256[:12]}… in the manifest: "
+            f"{what} was edited or is from another derivation); {FIX}", path=str(path),
+            cause="hash mismatch")
+    return data
+
+
+def _verified_path(name: str, directory: str | os.PathLike[str] | None) -> Path:
+    d, entry = _entry(name, directory)
+    path = d / entry["file"]
+    read_verified(path, entry["sha256"])
     return path
 
 
@@ -385,18 +401,7 @@ def paper_check(directory: str | os.PathLike[str] | None = None) -> list[dict[st
         raise StaleGeneratedError(f"{d / MANIFEST}: records no {PAPER_CHECK} (the paper check "
                                   f"did not run); {FIX}", path=str(d / MANIFEST),
                                   cause="missing file")
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError as exc:
-        raise StaleGeneratedError(f"{path}: missing file listed in the manifest; {FIX}",
-                                  path=str(path), cause="missing file") from exc
-    got = hashlib.sha256(data).hexdigest()
-    if got != rec:
-        raise StaleGeneratedError(
-            f"{path}: hash mismatch (sha256 {got[:12]}… vs {rec[:12]}… in the manifest: the "
-            f"verdicts were edited or are from another derivation); {FIX}", path=str(path),
-            cause="hash mismatch")
-    items = json.loads(data)
+    items = json.loads(read_verified(path, rec, "the verdicts"))
     if not isinstance(items, list) or not all(isinstance(i, dict) and "verdict" in i
                                               for i in items):
         raise StaleGeneratedError(f"{path}: not a list of verdict items; {FIX}",
