@@ -1,22 +1,22 @@
-"""Run a :class:`~slipwmr.world.blocks.WorldLoop` over a horizon in one compiled call.
+"""Run a :class:`~slipwmr.world.blocks.WorldLoop` on the engine (:mod:`slipwmr.engine`).
 
-The horizon Function is a ``mapaccum`` over recorded rows of a ``fold`` over the ticks
-between rows, the same shape as :mod:`slipwmr.engine`'s horizon, with the contract's roles
-``xd`` (discrete state, updated at every tick) and ``w`` (one noise row per tick). It is
-compiled with :func:`slipwmr.engine.compile_function` (on-disk cache) and called once.
-
-Note:
-    (world) Until the engine itself accepts ``t``, ``xd`` and ``w`` (helper A's branch),
-    this module is the runner of the robot world; the tick Function has exactly the
-    contract's ``controller(x, xd, w, t) -> (u, xd_next)`` shape, so moving it onto the
-    engine is a change of caller, not of the loop.
+The robot world is one engine loop: the whole world state ``[x; xd]`` (plant state and
+the blocks' discrete states) is the engine's discrete state ``xd``, advanced once per
+tick by a *controller* built from :attr:`WorldLoop.tick` (the tick integrates the plant
+itself, ``substeps`` RK4 steps), with the tick's noise row as the engine's ``w`` and
+the loop's parameters as one parameter input ``P``. The engine's plant is a one-state
+dummy with ``xdot = 0`` (the engine needs a plant state; it stays 0 and is dropped),
+run with ``dt_control = ts`` and one RK4 step. The recorded row is the engine's row at
+the first tick of each record (``w`` of that tick), the last one at ``t_final`` with
+noise row ``n_ticks``: exactly :attr:`WorldLoop.rows`. So a run is the engine's chunked
+runtime: one compiled library per loop structure and ``record_every`` whatever
+``t_final``, rows streamed into one array, the engine's step and memory refusals.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -30,13 +30,15 @@ from slipwmr.world.blocks import WorldLoop
 
 MAX_TICKS = 50_000_000
 
+DUMMY = "_engine_plant"
+"""Label of the engine's one-state dummy plant (``xdot = 0``; not in the result)."""
 
-_HORIZONS: dict[tuple[str, int, int], ca.Function] = {}
+_LOOPS: dict[str, Any] = {}
 
 
 def structure_key(loop: WorldLoop) -> str:
     """Hash of the loop's tick and row Functions: equal for loops that differ only in
-    parameters and initial states (those are inputs), so they share one compiled horizon."""
+    parameters and initial states (those are inputs), so they share one compiled library."""
     h = hashlib.sha256()
     for f in (loop.tick, loop.rows):
         h.update(f.serialize().encode())
@@ -44,35 +46,44 @@ def structure_key(loop: WorldLoop) -> str:
     return h.hexdigest()
 
 
-def _horizon(loop: WorldLoop, record_every: int, n_rows: int) -> ca.Function:
-    """The compiled horizon of ``loop`` (kept per structure, rows and ticks per row)."""
-    key = (structure_key(loop), record_every, n_rows)
-    hit = _HORIZONS.get(key)
-    if hit is None:
-        hit = _HORIZONS[key] = _build_horizon(loop, record_every, n_rows)
-    return hit
+def engine_loop(loop: WorldLoop) -> Any:
+    """The :class:`slipwmr.engine.ClosedLoop` that runs ``loop`` (kept per structure).
 
+    Controller ``(xd = [x; xd_world], w, t, P) -> (u, xd_next = [x_next; xd_world_next])``
+    from :attr:`WorldLoop.tick`; signals from :attr:`WorldLoop.rows`; dummy plant.
+    """
+    from slipwmr.engine import ClosedLoop
 
-def _build_horizon(loop: WorldLoop, record_every: int, n_rows: int) -> ca.Function:
-    from slipwmr.engine import compile_function
-
-    nz = loop.nx + loop.nxd + 1
-    z = ca.SX.sym("z", nz)
-    wk = ca.SX.sym("w", loop.nw)
+    key = structure_key(loop)
+    hit = _LOOPS.get(key)
+    if hit is not None:
+        return hit
+    nx, nxd, nw, nu = loop.nx, loop.nxd, loop.nw, len(loop.labels["u"])
+    z = ca.SX.sym("xd", nx + nxd)
+    w = ca.SX.sym("w", nw)
+    t = ca.SX.sym("t")
     P = ca.SX.sym("P", loop.P.size)
-    x, xd, t = z[:loop.nx], z[loop.nx:loop.nx + loop.nxd], z[nz - 1]
-    x1, xd1, _ = loop.tick(x, xd, wk, t, P)
-    step = ca.Function("step", [z, wk, P], [ca.vertcat(x1, xd1, t + loop.ts)])
-    Wb = ca.MX.sym("Wb", loop.nw, record_every)
-    zb = ca.MX.sym("zb", nz)
-    Pb = ca.MX.sym("Pb", loop.P.size)
-    z_end = step.fold(record_every)(zb, Wb, Pb)
-    w0 = Wb[:, 0] if loop.nw else ca.MX(0, 1)
-    row = loop.rows(zb[:loop.nx], zb[loop.nx:loop.nx + loop.nxd], w0, zb[nz - 1], Pb)
-    blk = ca.Function("blk", [zb, Wb, Pb], [z_end, row])
-    hor = blk.mapaccum(f"{loop.name}_horizon", n_rows)
-    f, _ = compile_function(hor)
-    return f
+    x, xw = z[:nx], z[nx:]
+    x1, xd1, u = loop.tick(x, xw, w, t, P)
+    row = loop.rows(x, xw, w, t, P)
+    uses_t = any(ca.depends_on(e, t) for e in (x1, xd1, u, row))
+    ins = [z, w, P] if nw else [z, P]
+    names = ["xd", "w", "P"] if nw else ["xd", "P"]
+    if uses_t:
+        ins, names = [*ins, t], [*names, "t"]
+    ctrl = ca.Function(f"{loop.name}_ctrl", ins, [u, ca.vertcat(x1, xd1)], names,
+                       ["u", "xd_next"])
+    sig = ca.Function(f"{loop.name}_sig", ins, [row[nx + nxd + nu:]], names, ["sig"])
+    xe, ue = ca.SX.sym("x", 1), ca.SX.sym("u", nu)
+    plant = ca.Function(f"{loop.name}_hold", [xe, ue], [ca.SX.zeros(1)], ["x", "u"],
+                        ["xdot"])
+    labels = {"x": [DUMMY], "xd": [*loop.labels["x"], *loop.labels["xd"]],
+              "u": list(loop.labels["u"]), "sig": list(loop.labels["sig"])}
+    units = {"x": [""], "xd": [*loop.units["x"], *loop.units["xd"]],
+             "u": list(loop.units["u"]), "sig": list(loop.units["sig"])}
+    hit = _LOOPS[key] = ClosedLoop(plant, ctrl, signals=sig, labels=labels, units=units,
+                                   name=loop.name)
+    return hit
 
 
 def run(loop: WorldLoop, x0: NDArray[np.float64], t_final: float, record_every: int,
@@ -96,11 +107,14 @@ def run(loop: WorldLoop, x0: NDArray[np.float64], t_final: float, record_every: 
 
     Returns:
         The rows at ``t = 0, record_every ts, ..., t_final``; ``xd`` is the result's
-        ``xc`` group (the engine's ``xd`` group once it exists).
+        ``xc`` group.
 
     Raises:
-        InvalidParameterError: a grid, size or step count that does not fit.
+        InvalidParameterError: a grid, size or step count that does not fit (also the
+            engine's step and memory refusals).
     """
+    from slipwmr.engine import simulate
+
     n_ticks = round(t_final / loop.ts)
     if n_ticks < 1 or abs(n_ticks * loop.ts - t_final) > 1e-9 * max(1.0, t_final):
         raise InvalidParameterError(f"t_final = {t_final} is not a multiple of the tick "
@@ -111,62 +125,53 @@ def run(loop: WorldLoop, x0: NDArray[np.float64], t_final: float, record_every: 
     if n_ticks * loop.substeps > MAX_TICKS * 10:
         raise InvalidParameterError(f"{n_ticks} ticks x {loop.substeps} RK4 steps: too many "
                                     f"(limit {MAX_TICKS * 10})")
-    n_rows = n_ticks // record_every
     noise = np.asarray(noise, dtype=float)
     if noise.shape != (n_ticks + 1, loop.nw):
         raise InvalidParameterError(f"noise shape {noise.shape}, expected "
                                     f"{(n_ticks + 1, loop.nw)}")
+    x0 = np.asarray(x0, float).ravel()
     xd = loop.xd0 if xd0 is None else np.asarray(xd0, float)
     Pv = loop.P if P is None else np.asarray(P, float)
-    t0 = time.perf_counter()
-    hor = _horizon(loop, record_every, n_rows)
-    build = time.perf_counter() - t0
-    z0 = np.concatenate([np.asarray(x0, float), xd, [0.0]])
-    W = noise[:n_ticks].T if loop.nw else np.zeros((0, n_ticks))
-    t1 = time.perf_counter()
-    z_end, rows = hor(z0, W, Pv)
-    wall = time.perf_counter() - t1
-    z_end = np.asarray(z_end)[:, -1]  # mapaccum returns every block's end state
-    rows = np.asarray(rows)
-    last = np.asarray(loop.rows(z_end[:loop.nx], z_end[loop.nx:loop.nx + loop.nxd],
-                                noise[n_ticks], z_end[-1], Pv)).reshape(-1, 1)
-    rows = np.hstack([rows, last])
-    t = np.arange(n_rows + 1) * record_every * loop.ts
-    return _result(loop, rows, t, bounds, {
-        "loop": loop.name, "dt_control": loop.ts, "substeps": loop.substeps,
-        "record_every": record_every, "samples": n_ticks,
-        "steps": n_ticks * loop.substeps, "backend": "compiled" if isinstance(
-            hor, ca.Function) else "vm", "build_s": build, "wall_time_s": wall,
-        "runs_in_call": 1, **(meta or {})})
-
-
-def _result(loop: WorldLoop, rows: NDArray[np.float64], t: NDArray[np.float64],
-            bounds: Mapping[str, tuple[float, float]] | None, meta: dict[str, Any]
-            ) -> SimResult:
-    names = [n for g in ("x", "xd", "u", "sig") for n in loop.labels[g]]
-    bad = ~np.isfinite(rows).all(axis=0)
-    first, reason = (int(np.argmax(bad)), "non-finite") if bad.any() else (bad.size, "")
-    for nm, (lo, hi) in (bounds or {}).items():
-        if nm not in names:
-            raise InvalidParameterError(f"bound on unknown column {nm!r}")
-        i = names.index(nm)
-        with np.errstate(invalid="ignore"):
-            out = ~((rows[i, :first] >= lo) & (rows[i, :first] <= hi))
-        if out.any():
-            first, reason = int(np.argmax(out)), f"bound {nm}"
+    eng = engine_loop(loop)
+    res = simulate(eng, [0.0], None, {"P": Pv}, n_ticks * loop.ts, loop.ts, 1, record_every,
+                   bounds, on_divergence="truncate", xd0=np.concatenate([x0, xd]),
+                   w=noise if loop.nw else None)
+    nx, nz = loop.nx, loop.nx + loop.nxd
+    Z = res.xd if res.xd is not None else np.zeros((len(res.t), nz))
+    t_all = np.arange(n_ticks // record_every + 1) * record_every * loop.ts  # as before
+    t = t_all[:len(res.t)]
     div = None
-    if first < bad.size:
-        div = Divergence(float(t[first]), rows[:loop.nx + loop.nxd, first].copy(), reason)
-        rows, t = rows[:, :first], t[:first]
-    a, b = loop.nx, loop.nx + loop.nxd
-    c = b + len(loop.labels["u"])
-    return SimResult(t=t.copy(), x=rows[:a].T.copy(), xc=rows[a:b].T.copy(),
-                     u=rows[b:c].T.copy(), sig=rows[c:].T.copy(),
-                     names={"x": loop.labels["x"], "xc": loop.labels["xd"],
-                            "u": loop.labels["u"], "sig": loop.labels["sig"]},
-                     units={"x": loop.units["x"], "xc": loop.units["xd"],
-                            "u": loop.units["u"], "sig": loop.units["sig"]},
-                     meta=meta, divergence=div)
+    if res.divergence is not None:
+        k = len(res.t)
+        z = (np.concatenate([x0, xd]) if k == 0 else
+             _advance(loop, Z[k - 1], noise, (k - 1) * record_every, record_every, Pv))
+        div = Divergence(float(t_all[k]), z, res.divergence.reason)
+    em = res.meta
+    return SimResult(
+        t=t, x=Z[:, :nx].copy(), xc=Z[:, nx:nz].copy(),
+        u=res.u.copy(), sig=res.sig.copy(),
+        names={"x": loop.labels["x"], "xc": loop.labels["xd"], "u": loop.labels["u"],
+               "sig": loop.labels["sig"]},
+        units={"x": loop.units["x"], "xc": loop.units["xd"], "u": loop.units["u"],
+               "sig": loop.units["sig"]},
+        meta={"loop": loop.name, "dt_control": loop.ts, "substeps": loop.substeps,
+              "record_every": record_every, "samples": n_ticks,
+              "steps": n_ticks * loop.substeps, "backend": em["backend"],
+              "build_s": em["build_s"], "wall_time_s": em["wall_time_s"],
+              "runs_in_call": 1, **(meta or {})},
+        divergence=div)
+
+
+def _advance(loop: WorldLoop, z: NDArray[np.float64], noise: NDArray[np.float64], k0: int,
+             n: int, P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """World state ``[x; xd]`` after ``n`` ticks from ``z`` at tick ``k0`` (the state of
+    the first bad row, which the engine's truncated result does not hold)."""
+    x, xd = z[:loop.nx], z[loop.nx:]
+    with np.errstate(all="ignore"):
+        for k in range(k0, k0 + n):
+            x1, xd1, _ = loop.tick(x, xd, noise[k], k * loop.ts, P)
+            x, xd = np.asarray(x1).ravel(), np.asarray(xd1).ravel()
+    return np.concatenate([x, xd])
 
 
 def noise_rows(seed: int, n_ticks: int, nw: int) -> NDArray[np.float64]:
