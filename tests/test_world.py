@@ -282,3 +282,19 @@ def test_small_heading_grid_starts_reach_the_goal() -> None:
     for s_ in starts:
         m = W.simulate_regulation("corrected", s_).metrics
         assert m["final_position_error_m"] <= 0.02 and m["final_heading_error_rad"] <= 0.02, s_
+
+
+def test_a_new_horizon_compiles_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The robot world runs on the engine's chunked runtime: a second t_final reuses the
+    libraries of the first (issue 11.12 for the robot world), with the same rows."""
+    from slipwmr.world.run import RobotRegulation
+
+    monkeypatch.setenv("SLIPWMR_CACHE", str(tmp_path / "cache"))
+    short = W.simulate_regulation(robot_cfg=RobotRegulation(t_final=2.0), world="robot")
+    libs = sorted(p.name for p in (tmp_path / "cache").rglob("*.so"))
+    assert libs
+    long = W.simulate_regulation(robot_cfg=RobotRegulation(t_final=3.0), world="robot")
+    assert sorted(p.name for p in (tmp_path / "cache").rglob("*.so")) == libs
+    n = len(short.result.t)
+    assert np.array_equal(long.result.x[:n], short.result.x)
+    assert long.result.t[-1] == pytest.approx(3.0)
