@@ -284,17 +284,35 @@ def test_small_heading_grid_starts_reach_the_goal() -> None:
         assert m["final_position_error_m"] <= 0.02 and m["final_heading_error_rad"] <= 0.02, s_
 
 
-def test_a_new_horizon_compiles_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_new_horizon_compiles_nothing(tmp_path: Path) -> None:
     """The robot world runs on the engine's chunked runtime: a second t_final reuses the
-    libraries of the first (issue 11.12 for the robot world), with the same rows."""
-    from slipwmr.world.run import RobotRegulation
+    libraries of the first (issue 11.12 for the robot world), with the same rows. In a
+    fresh process with an empty cache, so nothing compiled earlier hides a compile."""
+    import json
+    import os
+    import subprocess
+    import sys
 
-    monkeypatch.setenv("SLIPWMR_CACHE", str(tmp_path / "cache"))
-    short = W.simulate_regulation(robot_cfg=RobotRegulation(t_final=2.0), world="robot")
-    libs = sorted(p.name for p in (tmp_path / "cache").rglob("*.so"))
-    assert libs
-    long = W.simulate_regulation(robot_cfg=RobotRegulation(t_final=3.0), world="robot")
-    assert sorted(p.name for p in (tmp_path / "cache").rglob("*.so")) == libs
-    n = len(short.result.t)
-    assert np.array_equal(long.result.x[:n], short.result.x)
-    assert long.result.t[-1] == pytest.approx(3.0)
+    code = (
+        "import json, sys, numpy as np\n"
+        "from pathlib import Path\n"
+        "from slipwmr import world as W\n"
+        "from slipwmr.world.run import RobotRegulation\n"
+        "cache = Path(sys.argv[1])\n"
+        "libs = lambda: sorted(p.name for p in cache.rglob('*.so'))\n"
+        "a = W.simulate_regulation(robot_cfg=RobotRegulation(t_final=2.0), world='robot')\n"
+        "first = libs()\n"
+        "b = W.simulate_regulation(robot_cfg=RobotRegulation(t_final=3.0), world='robot')\n"
+        "n = len(a.result.t)\n"
+        "print(json.dumps({'first': first, 'second': libs(), 't_end': float(b.result.t[-1]),"
+        " 'same': bool(np.array_equal(b.result.x[:n], a.result.x))}))\n"
+    )
+    cache = tmp_path / "cache"
+    env = {**os.environ, "SLIPWMR_CACHE": str(cache),
+           "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.run([sys.executable, "-c", code, str(cache)], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["first"] and got["second"] == got["first"]
+    assert got["same"] and got["t_end"] == pytest.approx(3.0)
