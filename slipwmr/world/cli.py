@@ -9,7 +9,6 @@ the folder is whole or untouched.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from dataclasses import asdict, replace
@@ -74,12 +73,11 @@ def regulation_from_toml(path: Path | None) -> RobotRegulation:
 
 def _write(out_dir: Path, res: Any, metrics: dict[str, Any]) -> None:
     """The run folder, whole or not at all (:func:`slipwmr.outputs.atomic_output_dir`)."""
-    from slipwmr.outputs import atomic_output_dir
+    from slipwmr.outputs import atomic_output_dir, dumps_json
 
     with atomic_output_dir(out_dir) as tmp:
         res.to_csv(tmp / "trajectory.csv")
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True,
-                                                     default=str) + "\n")
+        (tmp / "metrics.json").write_text(dumps_json(metrics))  # NaN -> null
 
 
 def regulate(args: argparse.Namespace) -> int:
