@@ -263,10 +263,9 @@ class _Scene:
 
     def __init__(self, view: RunView, figsize: tuple[float, float], dpi: float,
                  blit: bool) -> None:
-        import matplotlib
+        from slipwmr.plotting import pyplot
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        plt = pyplot()  # selects Agg before anything else of matplotlib is used
         from matplotlib.patches import Polygon
 
         self.view, c, rb = view, view.cols, view.robot

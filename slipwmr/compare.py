@@ -253,10 +253,9 @@ def compare(quick: bool = True) -> dict[str, Any]:
 
 def figure(doc: Mapping[str, Any], path: Path) -> Path:
     """Per regime and law: test success rate and median settle time / optimal time."""
-    import matplotlib
+    from slipwmr.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     regs = list(doc["summary"])
     laws = [SLIP_AWARE, BASELINE]

@@ -648,10 +648,9 @@ def derived_quantities(tr: EkfTrace, p_model: Mapping[str, float] | None = None,
 def plot_traces(tr: EkfTrace, path: Any, title: str = "") -> Any:
     """Estimate vs truth with +-2 sigma (eta_dot, slip ratios, slip angle, F3, mu), NEES,
     and the trajectory (truth vs estimate); written to ``path`` (PNG)."""
-    import matplotlib
+    from slipwmr.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     dq = derived_quantities(tr)
     fig, ax = plt.subplots(4, 2, figsize=(11, 12))
@@ -697,10 +696,9 @@ def plot_traces(tr: EkfTrace, path: Any, title: str = "") -> Any:
 
 def plot_anees(traces: Sequence[EkfTrace], path: Any, title: str = "") -> Any:
     """Monte Carlo average NEES over time with its 95 % band (``len(traces)`` runs)."""
-    import matplotlib
+    from slipwmr.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     an = np.mean([tr.nees for tr in traces], axis=0)
     lo, hi = band(NX, len(traces))

@@ -12,18 +12,11 @@ from typing import Any
 
 import numpy as np
 
+from slipwmr.plotting import pyplot
+
 FIGURES = ("fig03_trajectory.png", "fig04_configuration.png", "fig05_lateral_slip.png",
            "fig06_longitudinal_slip.png", "fig07_wheel_speeds.png",
            "fig07b_baseline_comparison.png")
-
-
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _label(res: Any, col: str, name: str | None = None) -> str:
@@ -33,12 +26,12 @@ def _label(res: Any, col: str, name: str | None = None) -> str:
 def _save(fig: Any, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    _plt().close(fig)
+    pyplot().close(fig)
 
 
 def fig03_trajectory(runs: Mapping[str, Any], main: str, path: Path) -> None:
     """Fig. 3: the path of ``P_o`` (all runs; the main law solid)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 5))
     for name, run in runs.items():
         r = run.result
@@ -54,7 +47,7 @@ def fig03_trajectory(runs: Mapping[str, Any], main: str, path: Path) -> None:
 
 def fig04_configuration(runs: Mapping[str, Any], main: str, path: Path) -> None:
     """Fig. 4: ``x0, y0, phi`` against time."""
-    plt = _plt()
+    plt = pyplot()
     r = runs[main].result
     fig, ax = plt.subplots(figsize=(7, 4))
     for col in ("x0", "y0", "phi"):
@@ -66,7 +59,7 @@ def fig04_configuration(runs: Mapping[str, Any], main: str, path: Path) -> None:
 
 def fig05_lateral_slip(runs: Mapping[str, Any], main: str, path: Path) -> None:
     """Fig. 5: lateral slip speed ``eta'``."""
-    plt = _plt()
+    plt = pyplot()
     r = runs[main].result
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.plot(r.t, r["eta_dot"])
@@ -78,7 +71,7 @@ def fig05_lateral_slip(runs: Mapping[str, Any], main: str, path: Path) -> None:
 def fig06_longitudinal_slip(runs: Mapping[str, Any], main: str, path: Path, r_wheel: float
                             ) -> None:
     """Fig. 6: longitudinal slip speeds ``r th_i' - v_i`` of both wheels."""
-    plt = _plt()
+    plt = pyplot()
     r = runs[main].result
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for i, side in ((1, "wheel 1 (right)"), (2, "wheel 2 (left)")):
@@ -90,7 +83,7 @@ def fig06_longitudinal_slip(runs: Mapping[str, Any], main: str, path: Path, r_wh
 
 def fig07_wheel_speeds(runs: Mapping[str, Any], main: str, path: Path) -> None:
     """Fig. 7: the inputs ``th1', th2'``."""
-    plt = _plt()
+    plt = pyplot()
     r = runs[main].result
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for col in ("th1_dot", "th2_dot"):
@@ -102,7 +95,7 @@ def fig07_wheel_speeds(runs: Mapping[str, Any], main: str, path: Path) -> None:
 
 def fig07b_baseline_comparison(runs: Mapping[str, Any], path: Path) -> None:
     """Side by side: position error and |phi| of every run (log scale), with the settle band."""
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(1, 2, figsize=(11, 4))
     for name, run in runs.items():
         r = run.result
@@ -131,7 +124,7 @@ def fig08_phases(runs: Mapping[str, Any], path: Path) -> None:
     """
     from slipwmr.regulation import PHASES, SETTLE_PHI_RAD, SETTLE_POS_M
 
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(len(runs), 2, figsize=(11, 3.6 * len(runs)), squeeze=False)
     for row, (title, run) in zip(axs, runs.items(), strict=True):
         r = run.result

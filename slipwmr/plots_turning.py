@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from slipwmr.params import fmt_num
+from slipwmr.plotting import pyplot
 
 #: Fig. 2's friction coefficients and slip grids: the caller evaluates the tyre curves
 #: (``slipwmr.turning.tyre_curves(tyre, robot, -FIG02_SA, FIG02_SR)``) on them
@@ -55,19 +56,10 @@ class TurnRunLike(Protocol):
     def peaks(self) -> PeaksLike: ...
 
 
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    _plt().close(fig)
+    pyplot().close(fig)
     return path
 
 
@@ -86,7 +78,7 @@ def fig02_traction(path: Path, curves: Mapping[float, tuple[NDArray[np.float64],
             ``(-FIG02_SA, FIG02_SR)`` (rows ``F3, Fx, ...`` of
             ``slipwmr.turning.tyre_curves``) and the peaks (``tyre_peaks``).
     """
-    plt = _plt()
+    plt = pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     sa, sr = FIG02_SA, FIG02_SR
     for mu, (cur, pk) in curves.items():
@@ -105,7 +97,7 @@ def fig02_traction(path: Path, curves: Mapping[float, tuple[NDArray[np.float64],
 
 def fig08_trajectory(path: Path, run: TurnRunLike) -> Path:
     """Fig. 8: path of the centre of mass, with the tyre-limit circle for comparison."""
-    plt = _plt()
+    plt = pyplot()
     res = run.result
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     ax.plot(res.column("x_c"), res.column("y_c"), label="centre of mass")
@@ -122,7 +114,7 @@ def fig08_trajectory(path: Path, run: TurnRunLike) -> Path:
 
 def fig09_lateral_slip(path: Path, run: TurnRunLike) -> Path:
     """Fig. 9: lateral slip speed and slip angle, with the optimum slip angle."""
-    plt = _plt()
+    plt = pyplot()
     res = run.result
     fig, (a, b) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     a.plot(res.t, res.column("eta_dot"))
@@ -139,7 +131,7 @@ def fig09_lateral_slip(path: Path, run: TurnRunLike) -> Path:
 
 def fig10_lateral_force(path: Path, run: TurnRunLike) -> Path:
     """Fig. 10: actual and observed lateral traction, with the tyre's peak."""
-    plt = _plt()
+    plt = pyplot()
     res = run.result
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(res.t, res.column("F3"), label="actual F3")
@@ -153,7 +145,7 @@ def fig10_lateral_force(path: Path, run: TurnRunLike) -> Path:
 
 def fig11_wheel_torques(path: Path, run: TurnRunLike) -> Path:
     """Fig. 11: wheel torques (held per control sample)."""
-    plt = _plt()
+    plt = pyplot()
     res = run.result
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(res.t, res.u[:, 0], label="tau1 (right wheel)")
@@ -166,7 +158,7 @@ def fig11_wheel_torques(path: Path, run: TurnRunLike) -> Path:
 
 def fig12_references(path: Path, runs: Mapping[str, TurnRunLike]) -> Path:
     """Ours: ESC vs the known-optimal slip-angle regulator vs the pure-rolling command."""
-    plt = _plt()
+    plt = pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.8))
     for name, run in runs.items():
         res = run.result

@@ -20,21 +20,13 @@ from typing import Any
 
 import numpy as np
 
+from slipwmr.plotting import pyplot
 from slipwmr.sweep.spec import SweepSpec
 
 OUTCOME_COLOURS = {"reached": "#2e7d32", "ended_elsewhere": "#f9a825", "diverged": "#c62828",
                    "refused": "#9e9e9e", "held": "#2e7d32", "missed": "#f9a825"}
 SUCCESS = {"regulate": "reached", "turn": "held"}
 KEY_METRIC = {"regulate": "final_position_error_m", "turn": "radius_over_limit"}
-
-
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _reduce_to(da: Any, keep: list[str]) -> Any:
@@ -48,7 +40,7 @@ def roa_maps(ds: Any, path: Path) -> bool:
 
     if "start.x0" not in ds.dims or "start.y0" not in ds.dims:
         return False
-    plt = _plt()
+    plt = pyplot()
     names = str(ds["outcome"].attrs["flag_meanings"]).split()
     heads = ds["start.phi0"].values if "start.phi0" in ds.dims else [None]
     keep = ["start.x0", "start.y0"] + (["start.phi0"] if "start.phi0" in ds.dims else [])
@@ -100,7 +92,7 @@ def turning_maps(ds: Any, path: Path) -> bool:
     """mu x speed maps of radius / limit and |F3| / peak."""
     if "tyre.mu" not in ds.dims or "turning.speed" not in ds.dims:
         return False
-    plt = _plt()
+    plt = pyplot()
     keep = ["tyre.mu", "turning.speed"]
     sub = _reduce_to(ds, keep)
     mu, v = ds["tyre.mu"].values, ds["turning.speed"].values
@@ -122,7 +114,7 @@ def turning_maps(ds: Any, path: Path) -> bool:
 
 def axis_curves(ds: Any, spec: SweepSpec, out: Path) -> list[str]:
     """Success rate and key metric against each axis (mean over the others)."""
-    plt = _plt()
+    plt = pyplot()
     names = str(ds["outcome"].attrs["flag_meanings"]).split()
     ok_code = names.index(SUCCESS[spec.scenario])
     key = KEY_METRIC[spec.scenario]

@@ -166,10 +166,9 @@ def _write(path: Path, doc: Any) -> None:
 
 def figure(out: Path, runs: Mapping[str, Any], peak_n: float, limit_m: float) -> Path:
     """``fig_world_comparison.png``: the four runs side by side (ideal vs robot)."""
-    import matplotlib
+    from slipwmr.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(2, 2, figsize=(10, 7), constrained_layout=True)
     style: dict[str, dict[str, Any]] = {"ideal": {"color": "C0"},
