@@ -91,10 +91,10 @@ def h_pose() -> sp.Matrix:
 
 #: sensor name -> (measurement model, labels, units, uses the torques)
 SENSORS: dict[str, tuple[Callable[[], sp.Matrix], tuple[str, ...], tuple[str, ...]]] = {
-    "encoder": (h_encoder, ("w1", "w2"), ("1/s", "1/s")),
-    "gyro": (h_gyro, ("gyro",), ("1/s",)),
+    "encoder": (h_encoder, ("w1", "w2"), ("rad/s", "rad/s")),
+    "gyro": (h_gyro, ("gyro",), ("rad/s",)),
     "accel": (h_accel, ("acc_x", "acc_y"), ("m/s^2", "m/s^2")),
-    "pose": (h_pose, ("x0_m", "y0_m", "phi_m"), ("m", "m", "1")),
+    "pose": (h_pose, ("x0_m", "y0_m", "phi_m"), ("m", "m", "rad")),
 }
 
 

@@ -35,32 +35,32 @@ Ts = _sym("Ts", "s", "T_s", "servo / sensor tick period", positive=True)
 kp_w = _sym("kp_w", "N*m*s", "k_p", "wheel-speed servo proportional gain", positive=True)
 ki_w = _sym("ki_w", "N*m", "k_i", "wheel-speed servo integral gain", positive=True)
 tau_max = _sym("tau_max", "N*m", r"\tau_{max}", "motor torque limit", positive=True)
-w_max = _sym("w_max", "1/s", r"\omega_{max}", "wheel-speed limit", positive=True)
+w_max = _sym("w_max", "rad/s", r"\omega_{max}", "wheel-speed limit", positive=True)
 T_m = _sym("T_m", "s", "T_m", "motor first-order lag time constant (0: none)")
 J_w = _sym("J_w", "kg*m^2", "J", "inertia the servo drives (wheel alone or loaded)",
            positive=True)
-w_cmd1 = _sym("w_cmd1", "1/s", r"\omega^c_1", "wheel 1 speed command")
-w_cmd2 = _sym("w_cmd2", "1/s", r"\omega^c_2", "wheel 2 speed command")
-w_meas1 = _sym("w_meas1", "1/s", r"\hat\omega_1", "wheel 1 measured speed")
-w_meas2 = _sym("w_meas2", "1/s", r"\hat\omega_2", "wheel 2 measured speed")
-i_w1 = _sym("i_w1", "1", "i_1", "servo 1 integral of the speed error [rad]")
-i_w2 = _sym("i_w2", "1", "i_2", "servo 2 integral of the speed error [rad]")
+w_cmd1 = _sym("w_cmd1", "rad/s", r"\omega^c_1", "wheel 1 speed command")
+w_cmd2 = _sym("w_cmd2", "rad/s", r"\omega^c_2", "wheel 2 speed command")
+w_meas1 = _sym("w_meas1", "rad/s", r"\hat\omega_1", "wheel 1 measured speed")
+w_meas2 = _sym("w_meas2", "rad/s", r"\hat\omega_2", "wheel 2 measured speed")
+i_w1 = _sym("i_w1", "rad", "i_1", "servo 1 integral of the speed error")
+i_w2 = _sym("i_w2", "rad", "i_2", "servo 2 integral of the speed error")
 tau_a1 = _sym("tau_a1", "N*m", r"\tau^a_1", "wheel 1 applied (lagged) torque")
 tau_a2 = _sym("tau_a2", "N*m", r"\tau^a_2", "wheel 2 applied (lagged) torque")
-th1 = _sym("th1", "1", r"\theta_1", "wheel 1 angle")
-th2 = _sym("th2", "1", r"\theta_2", "wheel 2 angle")
-q1_prev = _sym("q1_prev", "1", r"q_1^-", "wheel 1 encoder angle one tick ago")
-q2_prev = _sym("q2_prev", "1", r"q_2^-", "wheel 2 encoder angle one tick ago")
+th1 = _sym("th1", "rad", r"\theta_1", "wheel 1 angle")
+th2 = _sym("th2", "rad", r"\theta_2", "wheel 2 angle")
+q1_prev = _sym("q1_prev", "rad", r"q_1^-", "wheel 1 encoder angle one tick ago")
+q2_prev = _sym("q2_prev", "rad", r"q_2^-", "wheel 2 encoder angle one tick ago")
 cpr = _sym("cpr", "1", "n_c", "encoder counts per wheel revolution", positive=True)
 mx = _sym("mx", "m", "m_x", "IMU position ahead of P_o (body x)")
 my = _sym("my", "m", "m_y", "IMU position left of P_o (body y)")
-b_g = _sym("b_g", "1/s", "b_g", "gyro bias")
-sig_g = _sym("sig_g", "1/s", r"\sigma_g", "gyro white-noise std per sample")
+b_g = _sym("b_g", "rad/s", "b_g", "gyro bias")
+sig_g = _sym("sig_g", "rad/s", r"\sigma_g", "gyro white-noise std per sample")
 sig_a = _sym("sig_a", "m/s^2", r"\sigma_a", "accelerometer white-noise std per sample")
 b_ax = _sym("b_ax", "m/s^2", "b_{ax}", "accelerometer x bias")
 b_ay = _sym("b_ay", "m/s^2", "b_{ay}", "accelerometer y bias")
 sig_p = _sym("sig_p", "m", r"\sigma_p", "motion-capture position noise std")
-sig_h = _sym("sig_h", "1", r"\sigma_\varphi", "motion-capture heading noise std")
+sig_h = _sym("sig_h", "rad", r"\sigma_\varphi", "motion-capture heading noise std")
 n_g = _sym("n_g", "1", "n_g", "standard-normal gyro noise sample")
 n_ax = _sym("n_ax", "1", "n_{ax}", "standard-normal accelerometer x noise sample")
 n_ay = _sym("n_ay", "1", "n_{ay}", "standard-normal accelerometer y noise sample")
@@ -171,7 +171,7 @@ def servo_stability_margins() -> sp.Matrix:
 
 # --- the remedy: force commands through motor torque, and a terminal phase -----------------
 
-phi_T = _sym("phi_T", "1", r"\varphi_T", "terminal phase: heading below which it may start",
+phi_T = _sym("phi_T", "rad", r"\varphi_T", "terminal phase: heading below which it may start",
              positive=True)
 p_T = _sym("p_T", "m", "p_T", "terminal phase: distance below which it may start", positive=True)
 k_T = _sym("k_T", "1/s", "k_T", "terminal phase: parking rate (double pole)", positive=True)
@@ -210,7 +210,7 @@ def lateral_quasi_steady() -> sp.Expr:
     return sol[0]
 
 
-phi_P = _sym("phi_P", "1", r"\varphi_P", "pre-manoeuvre: target heading")
+phi_P = _sym("phi_P", "rad", r"\varphi_P", "pre-manoeuvre: target heading")
 k_P = _sym("k_P", "1/s", "k_P", "pre-manoeuvre: turning rate (double pole)", positive=True)
 
 
@@ -259,7 +259,7 @@ def terminal_phase() -> sp.Matrix:
 # --- a discrete-time correction of the turning observer (Eqs. 68-70, 73) ------------------
 
 T_c = _sym("T_c", "s", "T_c", "control sample period", positive=True)
-zeta_m = _sym("zeta_m", "1/s", r"\zeta_m", "measured zeta (Eq. 68) at this sample")
+zeta_m = _sym("zeta_m", "rad/s", r"\zeta_m", "measured zeta (Eq. 68) at this sample")
 
 
 @cache
@@ -415,7 +415,7 @@ def emit_specs() -> list[FunctionSpec]:
                       port("u", [S.tau1, S.tau2]), port("p", list(S.P_FULL)),
                       port("p_obs", [S.N_obs, S.T_f, T_c])),
                      (port("xo_next", observer_discrete(), ["zeta_hat", "F3_hat", "V"],
-                           ["1/s", "N", "N"]),),
+                           ["rad/s", "N", "N"]),),
                      ("68", "69", "70", "72", "73"), observer_discrete,
                      notes="ours: one-step equivalent injection, saturated at N"),
         FunctionSpec("robot_servo_margins",
@@ -427,21 +427,21 @@ def emit_specs() -> list[FunctionSpec]:
         FunctionSpec("robot_encoder",
                      (port("th", [th1, th2]), port("q_prev", [q1_prev, q2_prev]),
                       port("p", [cpr, Ts])),
-                     (port("q", [e1[0], e2[0]], ["q1", "q2"], ["1", "1"]),
-                      port("w_hat", [e1[1], e2[1]], ["w_hat1", "w_hat2"], ["1/s", "1/s"])),
+                     (port("q", [e1[0], e2[0]], ["q1", "q2"], ["rad", "rad"]),
+                      port("w_hat", [e1[1], e2[1]], ["w_hat1", "w_hat2"], ["rad/s", "rad/s"])),
                      (), encoder, notes="ours: quantised angle, speed by differencing",
                      domain=(("cpr", 64.0, 8192.0), ("Ts", 1e-4, 1e-2))),
         FunctionSpec("robot_imu",
                      (xf, port("u", [S.tau1, S.tau2]), port("p", list(S.P_FULL)),
                       port("p_imu", list(P_IMU)), port("n", [n_g, n_ax, n_ay])),
                      (port("imu", imu(), ["gyro", "acc_x", "acc_y"],
-                           ["1/s", "m/s^2", "m/s^2"]),),
+                           ["rad/s", "m/s^2", "m/s^2"]),),
                      ("3", "4", "5", "6", "11"), imu,
                      notes="ours: gyro and accelerometer (specific force at (mx, my))",
                      domain=(("v1", 0.5, 3.0), ("v2", 0.5, 3.0), ("eps_v", 1e-3, 1e-1))),
         FunctionSpec("robot_mocap",
                      (port("x", [S.x0, S.y0, S.phi]), port("p", [sig_p, sig_h]),
                       port("n", [n_px, n_py, n_ph])),
-                     (port("pose", mocap(), ["x0_m", "y0_m", "phi_m"], ["m", "m", "1"]),),
+                     (port("pose", mocap(), ["x0_m", "y0_m", "phi_m"], ["m", "m", "rad"]),),
                      (), mocap, notes="ours: motion capture of P_o with white noise"),
     ]

@@ -47,7 +47,10 @@ def test_input_meanings_are_the_symbol_table_docs() -> None:
 
 def test_angles_are_in_rad_everywhere() -> None:
     expect = {"phi": "rad", "sa": "rad", "z3": "rad", "y1": "rad", "phi_dot": "rad/s",
-              "th1_dot": "rad/s", "th2_ddot": "rad/s^2", "zeta": "rad/s", "K3y": "1/rad"}
+              "th1_dot": "rad/s", "th2_ddot": "rad/s^2", "zeta": "rad/s", "K3y": "1/rad",
+              # the robot world's and the estimator's angles and angular rates too
+              "th1": "rad", "q1": "rad", "phi_P": "rad", "phi_m": "rad", "gyro": "rad/s",
+              "w_hat1": "rad/s", "w_max": "rad/s", "zeta_hat": "rad/s"}
     seen: dict[str, set[str]] = {}
     for info in _infos():
         for p in info.inputs + info.outputs:

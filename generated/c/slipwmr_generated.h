@@ -36,7 +36,7 @@ extern "C" {
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: gyro bias
+ *     [9] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -95,7 +95,7 @@ int estimation_h_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: gyro bias
+ *     [9] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -154,7 +154,7 @@ int estimation_h_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: gyro bias
+ *     [9] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -212,7 +212,7 @@ int estimation_h_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: gyro bias
+ *     [9] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -272,7 +272,7 @@ int estimation_h_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: gyro bias
+ *     [9] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -305,7 +305,7 @@ int estimation_h_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *     [6] th1_ddot [rad/s^2]: wheel 1 spin acceleration (Wheel 1 is the right wheel)
  *     [7] th2_ddot [rad/s^2]: wheel 2 spin acceleration (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e_dot [1/s]: rate of: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g_dot [1/s^2]: rate of: gyro bias
+ *     [9] b_g_dot [rad/s^2]: rate of: gyro bias
  */
 int estimation_process(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int estimation_process_checkout(void);
@@ -1315,11 +1315,11 @@ int regulation_zdot_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  *   derived by derive.robot.encoder (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: quantised angle, speed by differencing
  *   input 0 'th' (2 entries; arg[0]):
- *     [0] th1 [1]: wheel 1 angle
- *     [1] th2 [1]: wheel 2 angle
+ *     [0] th1 [rad]: wheel 1 angle
+ *     [1] th2 [rad]: wheel 2 angle
  *   input 1 'q_prev' (2 entries; arg[1]):
- *     [0] q1_prev [1]: wheel 1 encoder angle one tick ago
- *     [1] q2_prev [1]: wheel 2 encoder angle one tick ago
+ *     [0] q1_prev [rad]: wheel 1 encoder angle one tick ago
+ *     [1] q2_prev [rad]: wheel 2 encoder angle one tick ago
  *   input 2 'p' (2 entries; arg[2]):
  *     [0] cpr [1]: encoder counts per wheel revolution
  *     [1] Ts [s]: servo / sensor tick period
@@ -1429,8 +1429,8 @@ int robot_force_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *   input 3 'p_imu' (7 entries; arg[3]):
  *     [0] mx [m]: IMU position ahead of P_o (body x)
  *     [1] my [m]: IMU position left of P_o (body y)
- *     [2] b_g [1/s]: gyro bias
- *     [3] sig_g [1/s]: gyro white-noise std per sample
+ *     [2] b_g [rad/s]: gyro bias
+ *     [3] sig_g [rad/s]: gyro white-noise std per sample
  *     [4] b_ax [m/s^2]: accelerometer x bias
  *     [5] b_ay [m/s^2]: accelerometer y bias
  *     [6] sig_a [m/s^2]: accelerometer white-noise std per sample
@@ -1516,7 +1516,7 @@ int robot_lateral_qs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
  *   input 1 'p' (2 entries; arg[1]):
  *     [0] sig_p [m]: motion-capture position noise std
- *     [1] sig_h [1]: motion-capture heading noise std
+ *     [1] sig_h [rad]: motion-capture heading noise std
  *   input 2 'n' (3 entries; arg[2]):
  *     [0] n_px [1]: standard-normal mocap x noise sample
  *     [1] n_py [1]: standard-normal mocap y noise sample
@@ -1549,7 +1549,7 @@ int robot_mocap_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  *   derived by derive.robot.observer_discrete (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: one-step equivalent injection, saturated at N
  *   input 0 'zeta_m' (1 entries; arg[0]):
- *     [0] zeta_m [1/s]: measured zeta (Eq. 68) at this sample
+ *     [0] zeta_m [rad/s]: measured zeta (Eq. 68) at this sample
  *   input 1 'xo' (2 entries; arg[1]):
  *     [0] zeta_hat [rad/s]: observer state: estimate of zeta (Eq. 69)
  *     [1] V_f [N]: filtered observer output: estimate of F3 (Eq. 73)
@@ -1611,7 +1611,7 @@ int robot_observer_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
  *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 1 'p' (5 entries; arg[1]):
- *     [0] phi_P [1]: pre-manoeuvre: target heading
+ *     [0] phi_P [rad]: pre-manoeuvre: target heading
  *     [1] k_P [1/s]: pre-manoeuvre: turning rate (double pole)
  *     [2] m [kg]: robot mass
  *     [3] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
@@ -1644,29 +1644,29 @@ int robot_premanoeuvre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *   derived by derive.robot.servo_law (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: discrete PI at period Ts, conditional-integration anti-windup, saturation, backward-Euler motor lag
  *   input 0 'w_cmd' (2 entries; arg[0]):
- *     [0] w_cmd1 [1/s]: wheel 1 speed command
- *     [1] w_cmd2 [1/s]: wheel 2 speed command
+ *     [0] w_cmd1 [rad/s]: wheel 1 speed command
+ *     [1] w_cmd2 [rad/s]: wheel 2 speed command
  *   input 1 'w_meas' (2 entries; arg[1]):
- *     [0] w_meas1 [1/s]: wheel 1 measured speed
- *     [1] w_meas2 [1/s]: wheel 2 measured speed
+ *     [0] w_meas1 [rad/s]: wheel 1 measured speed
+ *     [1] w_meas2 [rad/s]: wheel 2 measured speed
  *   input 2 'xs' (4 entries; arg[2]):
- *     [0] i_w1 [1]: servo 1 integral of the speed error [rad]
- *     [1] i_w2 [1]: servo 2 integral of the speed error [rad]
+ *     [0] i_w1 [rad]: servo 1 integral of the speed error
+ *     [1] i_w2 [rad]: servo 2 integral of the speed error
  *     [2] tau_a1 [N*m]: wheel 1 applied (lagged) torque
  *     [3] tau_a2 [N*m]: wheel 2 applied (lagged) torque
  *   input 3 'p_servo' (6 entries; arg[3]):
  *     [0] kp_w [N*m*s]: wheel-speed servo proportional gain
  *     [1] ki_w [N*m]: wheel-speed servo integral gain
  *     [2] tau_max [N*m]: motor torque limit
- *     [3] w_max [1/s]: wheel-speed limit
+ *     [3] w_max [rad/s]: wheel-speed limit
  *     [4] T_m [s]: motor first-order lag time constant (0: none)
  *     [5] Ts [s]: servo / sensor tick period
  *   output 0 'tau' (2 entries; res[0]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   output 1 'xs_next' (4 entries; res[1]):
- *     [0] i_w1 [1]: servo 1 integral of the speed error [rad]
- *     [1] i_w2 [1]: servo 2 integral of the speed error [rad]
+ *     [0] i_w1 [rad]: servo 1 integral of the speed error
+ *     [1] i_w2 [rad]: servo 2 integral of the speed error
  *     [2] tau_a1 [N*m]: wheel 1 applied (lagged) torque
  *     [3] tau_a2 [N*m]: wheel 2 applied (lagged) torque
  */
@@ -1733,7 +1733,7 @@ int robot_servo_margins_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  *     [4] v1 [m/s]: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
  *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 1 'p' (4 entries; arg[1]):
- *     [0] phi_T [1]: terminal phase: heading below which it may start
+ *     [0] phi_T [rad]: terminal phase: heading below which it may start
  *     [1] p_T [m]: terminal phase: distance below which it may start
  *     [2] k_T [1/s]: terminal phase: parking rate (double pole)
  *     [3] m [kg]: robot mass
@@ -2369,7 +2369,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: estimate: gyro bias
+ *     [9] b_g [rad/s]: estimate: gyro bias
  *   input 1 'P' (100 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
@@ -2380,7 +2380,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
@@ -2390,7 +2390,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
@@ -2400,7 +2400,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
@@ -2410,7 +2410,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
@@ -2420,7 +2420,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
@@ -2430,7 +2430,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
@@ -2440,7 +2440,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
@@ -2450,7 +2450,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
@@ -2460,17 +2460,17 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
  *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
  *   input 2 'tau' (2 entries; arg[2]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -2484,7 +2484,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [6] q_th1_dot [(rad/s)^2*s]: process noise variance of: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] q_th2_dot [(rad/s)^2*s]: process noise variance of: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] q_mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
- *     [9] q_b_g [(1/s)^2*s]: process noise variance of: gyro bias
+ *     [9] q_b_g [(rad/s)^2*s]: process noise variance of: gyro bias
  *   input 4 'p' (18 entries; arg[4]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
@@ -2516,7 +2516,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [6] th1_dot [rad/s]: predicted estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: predicted estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: predicted estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: predicted estimate: gyro bias
+ *     [9] b_g [rad/s]: predicted estimate: gyro bias
  *   output 1 'P_pred' (100 entries; res[1]):
  *     [0] P_0_0 [m*m]: predicted covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: predicted covariance entry: P_1_0
@@ -2527,7 +2527,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [6] P_6_0 [rad/s*m]: predicted covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: predicted covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: predicted covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: predicted covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: predicted covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: predicted covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: predicted covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: predicted covariance entry: P_2_1
@@ -2537,7 +2537,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [16] P_6_1 [rad/s*m]: predicted covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: predicted covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: predicted covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: predicted covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: predicted covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: predicted covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: predicted covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: predicted covariance entry: P_2_2
@@ -2547,7 +2547,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [26] P_6_2 [rad/s*rad]: predicted covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: predicted covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: predicted covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: predicted covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: predicted covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: predicted covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: predicted covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: predicted covariance entry: P_2_3
@@ -2557,7 +2557,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [36] P_6_3 [rad/s*m/s]: predicted covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: predicted covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: predicted covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: predicted covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: predicted covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: predicted covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: predicted covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: predicted covariance entry: P_2_4
@@ -2567,7 +2567,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [46] P_6_4 [rad/s*m/s]: predicted covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: predicted covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: predicted covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: predicted covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: predicted covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: predicted covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: predicted covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: predicted covariance entry: P_2_5
@@ -2577,7 +2577,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [56] P_6_5 [rad/s*m/s]: predicted covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: predicted covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: predicted covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: predicted covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: predicted covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: predicted covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: predicted covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: predicted covariance entry: P_2_6
@@ -2587,7 +2587,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [66] P_6_6 [rad/s*rad/s]: predicted covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: predicted covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: predicted covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: predicted covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: predicted covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: predicted covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: predicted covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: predicted covariance entry: P_2_7
@@ -2597,7 +2597,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [76] P_6_7 [rad/s*rad/s]: predicted covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: predicted covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: predicted covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: predicted covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: predicted covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: predicted covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: predicted covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: predicted covariance entry: P_2_8
@@ -2607,17 +2607,17 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [86] P_6_8 [rad/s*1]: predicted covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: predicted covariance entry: P_7_8
  *     [88] P_8_8 [1]: predicted covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: predicted covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: predicted covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: predicted covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: predicted covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: predicted covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: predicted covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: predicted covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: predicted covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: predicted covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: predicted covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: predicted covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: predicted covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: predicted covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: predicted covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: predicted covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: predicted covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: predicted covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: predicted covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: predicted covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: predicted covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: predicted covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: predicted covariance entry: P_9_9
  */
 int estimation_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int estimation_predict_checkout(void);
@@ -2651,7 +2651,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: estimate: gyro bias
+ *     [9] b_g [rad/s]: estimate: gyro bias
  *   input 1 'P' (100 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
@@ -2662,7 +2662,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
@@ -2672,7 +2672,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
@@ -2682,7 +2682,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
@@ -2692,7 +2692,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
@@ -2702,7 +2702,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
@@ -2712,7 +2712,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
@@ -2722,7 +2722,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
@@ -2732,7 +2732,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
@@ -2742,17 +2742,17 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
  *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
  *   input 2 'y' (2 entries; arg[2]):
  *     [0] acc_x [m/s^2]: measurement: accelerometer measurement model, body x: specific force at its mounting point
  *     [1] acc_y [m/s^2]: measurement: accelerometer measurement model, body y: specific force at its mounting point
@@ -2791,7 +2791,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: updated estimate: gyro bias
+ *     [9] b_g [rad/s]: updated estimate: gyro bias
  *   output 1 'P_upd' (100 entries; res[1]):
  *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
@@ -2802,7 +2802,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: updated covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: updated covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
@@ -2812,7 +2812,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: updated covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: updated covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
@@ -2822,7 +2822,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: updated covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: updated covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
@@ -2832,7 +2832,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: updated covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: updated covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
@@ -2842,7 +2842,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: updated covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: updated covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
@@ -2852,7 +2852,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: updated covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: updated covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
@@ -2862,7 +2862,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: updated covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: updated covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
@@ -2872,7 +2872,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: updated covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: updated covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
@@ -2882,17 +2882,17 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
  *     [88] P_8_8 [1]: updated covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: updated covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: updated covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: updated covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: updated covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: updated covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: updated covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: updated covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: updated covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: updated covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: updated covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: updated covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: updated covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: updated covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: updated covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: updated covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: updated covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: updated covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: updated covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: updated covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: updated covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: updated covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: updated covariance entry: P_9_9
  *   output 2 'innov' (2 entries; res[2]):
  *     [0] acc_x [m/s^2]: innovation: accelerometer measurement model, body x: specific force at its mounting point
  *     [1] acc_y [m/s^2]: innovation: accelerometer measurement model, body y: specific force at its mounting point
@@ -2931,7 +2931,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: estimate: gyro bias
+ *     [9] b_g [rad/s]: estimate: gyro bias
  *   input 1 'P' (100 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
@@ -2942,7 +2942,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
@@ -2952,7 +2952,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
@@ -2962,7 +2962,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
@@ -2972,7 +2972,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
@@ -2982,7 +2982,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
@@ -2992,7 +2992,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
@@ -3002,7 +3002,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
@@ -3012,7 +3012,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
@@ -3022,23 +3022,23 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
  *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
  *   input 2 'y' (2 entries; arg[2]):
- *     [0] w1 [1/s]: measurement: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
- *     [1] w2 [1/s]: measurement: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [0] w1 [rad/s]: measurement: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] w2 [rad/s]: measurement: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 3 'r' (2 entries; arg[3]):
- *     [0] r_w1 [(1/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
- *     [1] r_w2 [(1/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [0] r_w1 [(rad/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] r_w2 [(rad/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -3071,7 +3071,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: updated estimate: gyro bias
+ *     [9] b_g [rad/s]: updated estimate: gyro bias
  *   output 1 'P_upd' (100 entries; res[1]):
  *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
@@ -3082,7 +3082,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: updated covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: updated covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
@@ -3092,7 +3092,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: updated covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: updated covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
@@ -3102,7 +3102,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: updated covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: updated covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
@@ -3112,7 +3112,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: updated covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: updated covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
@@ -3122,7 +3122,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: updated covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: updated covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
@@ -3132,7 +3132,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: updated covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: updated covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
@@ -3142,7 +3142,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: updated covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: updated covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
@@ -3152,7 +3152,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: updated covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: updated covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
@@ -3162,20 +3162,20 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
  *     [88] P_8_8 [1]: updated covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: updated covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: updated covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: updated covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: updated covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: updated covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: updated covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: updated covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: updated covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: updated covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: updated covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: updated covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: updated covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: updated covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: updated covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: updated covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: updated covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: updated covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: updated covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: updated covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: updated covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: updated covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: updated covariance entry: P_9_9
  *   output 2 'innov' (2 entries; res[2]):
- *     [0] w1 [1/s]: innovation: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
- *     [1] w2 [1/s]: innovation: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [0] w1 [rad/s]: innovation: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] w2 [rad/s]: innovation: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   output 3 'nis' (1 entries; res[3]):
  *     [0] nis [1]: normalised innovation squared (chi-square with dim(y) degrees of freedom): nis
  */
@@ -3211,7 +3211,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: estimate: gyro bias
+ *     [9] b_g [rad/s]: estimate: gyro bias
  *   input 1 'P' (100 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
@@ -3222,7 +3222,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
@@ -3232,7 +3232,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
@@ -3242,7 +3242,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
@@ -3252,7 +3252,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
@@ -3262,7 +3262,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
@@ -3272,7 +3272,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
@@ -3282,7 +3282,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
@@ -3292,7 +3292,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
@@ -3302,21 +3302,21 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
  *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
  *   input 2 'y' (1 entries; arg[2]):
- *     [0] gyro [1/s]: measurement: gyro measurement model: yaw rate + gyro bias
+ *     [0] gyro [rad/s]: measurement: gyro measurement model: yaw rate + gyro bias
  *   input 3 'r' (1 entries; arg[3]):
- *     [0] r_gyro [(1/s)^2]: measurement noise variance of: gyro measurement model: yaw rate + gyro bias
+ *     [0] r_gyro [(rad/s)^2]: measurement noise variance of: gyro measurement model: yaw rate + gyro bias
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -3349,7 +3349,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: updated estimate: gyro bias
+ *     [9] b_g [rad/s]: updated estimate: gyro bias
  *   output 1 'P_upd' (100 entries; res[1]):
  *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
@@ -3360,7 +3360,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: updated covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: updated covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
@@ -3370,7 +3370,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: updated covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: updated covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
@@ -3380,7 +3380,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: updated covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: updated covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
@@ -3390,7 +3390,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: updated covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: updated covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
@@ -3400,7 +3400,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: updated covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: updated covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
@@ -3410,7 +3410,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: updated covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: updated covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
@@ -3420,7 +3420,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: updated covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: updated covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
@@ -3430,7 +3430,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: updated covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: updated covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
@@ -3440,19 +3440,19 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
  *     [88] P_8_8 [1]: updated covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: updated covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: updated covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: updated covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: updated covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: updated covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: updated covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: updated covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: updated covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: updated covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: updated covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: updated covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: updated covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: updated covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: updated covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: updated covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: updated covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: updated covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: updated covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: updated covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: updated covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: updated covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: updated covariance entry: P_9_9
  *   output 2 'innov' (1 entries; res[2]):
- *     [0] gyro [1/s]: innovation: gyro measurement model: yaw rate + gyro bias
+ *     [0] gyro [rad/s]: innovation: gyro measurement model: yaw rate + gyro bias
  *   output 3 'nis' (1 entries; res[3]):
  *     [0] nis [1]: normalised innovation squared (chi-square with dim(y) degrees of freedom): nis
  */
@@ -3488,7 +3488,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: estimate: gyro bias
+ *     [9] b_g [rad/s]: estimate: gyro bias
  *   input 1 'P' (100 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
@@ -3499,7 +3499,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
@@ -3509,7 +3509,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
@@ -3519,7 +3519,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
@@ -3529,7 +3529,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
@@ -3539,7 +3539,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
@@ -3549,7 +3549,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
@@ -3559,7 +3559,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
@@ -3569,7 +3569,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
@@ -3579,25 +3579,25 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
  *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
  *   input 2 'y' (3 entries; arg[2]):
  *     [0] x0_m [m]: measurement: axle centre P_o x
  *     [1] y0_m [m]: measurement: axle centre P_o y
- *     [2] phi_m [1]: measurement: heading (yaw), counter-clockwise from world x
+ *     [2] phi_m [rad]: measurement: heading (yaw), counter-clockwise from world x
  *   input 3 'r' (3 entries; arg[3]):
  *     [0] r_x0_m [(m)^2]: measurement noise variance of: axle centre P_o x
  *     [1] r_y0_m [(m)^2]: measurement noise variance of: axle centre P_o y
- *     [2] r_phi_m [1]: measurement noise variance of: heading (yaw), counter-clockwise from world x
+ *     [2] r_phi_m [(rad)^2]: measurement noise variance of: heading (yaw), counter-clockwise from world x
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
@@ -3630,7 +3630,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [1/s]: updated estimate: gyro bias
+ *     [9] b_g [rad/s]: updated estimate: gyro bias
  *   output 1 'P_upd' (100 entries; res[1]):
  *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
@@ -3641,7 +3641,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
  *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
- *     [9] P_9_0 [1/s*m]: updated covariance entry: P_9_0
+ *     [9] P_9_0 [rad/s*m]: updated covariance entry: P_9_0
  *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
  *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
  *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
@@ -3651,7 +3651,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
  *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
  *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
- *     [19] P_9_1 [1/s*m]: updated covariance entry: P_9_1
+ *     [19] P_9_1 [rad/s*m]: updated covariance entry: P_9_1
  *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
  *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
  *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
@@ -3661,7 +3661,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
  *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
  *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
- *     [29] P_9_2 [1/s*rad]: updated covariance entry: P_9_2
+ *     [29] P_9_2 [rad/s*rad]: updated covariance entry: P_9_2
  *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
  *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
  *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
@@ -3671,7 +3671,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
  *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
  *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
- *     [39] P_9_3 [1/s*m/s]: updated covariance entry: P_9_3
+ *     [39] P_9_3 [rad/s*m/s]: updated covariance entry: P_9_3
  *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
  *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
  *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
@@ -3681,7 +3681,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
  *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
  *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
- *     [49] P_9_4 [1/s*m/s]: updated covariance entry: P_9_4
+ *     [49] P_9_4 [rad/s*m/s]: updated covariance entry: P_9_4
  *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
  *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
  *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
@@ -3691,7 +3691,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
  *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
  *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
- *     [59] P_9_5 [1/s*m/s]: updated covariance entry: P_9_5
+ *     [59] P_9_5 [rad/s*m/s]: updated covariance entry: P_9_5
  *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
  *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
  *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
@@ -3701,7 +3701,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
  *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
  *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
- *     [69] P_9_6 [1/s*rad/s]: updated covariance entry: P_9_6
+ *     [69] P_9_6 [rad/s*rad/s]: updated covariance entry: P_9_6
  *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
  *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
  *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
@@ -3711,7 +3711,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
  *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
  *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
- *     [79] P_9_7 [1/s*rad/s]: updated covariance entry: P_9_7
+ *     [79] P_9_7 [rad/s*rad/s]: updated covariance entry: P_9_7
  *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
  *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
  *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
@@ -3721,21 +3721,21 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
  *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
  *     [88] P_8_8 [1]: updated covariance entry: P_8_8
- *     [89] P_9_8 [1/s*1]: updated covariance entry: P_9_8
- *     [90] P_0_9 [m*1/s]: updated covariance entry: P_0_9
- *     [91] P_1_9 [m*1/s]: updated covariance entry: P_1_9
- *     [92] P_2_9 [rad*1/s]: updated covariance entry: P_2_9
- *     [93] P_3_9 [m/s*1/s]: updated covariance entry: P_3_9
- *     [94] P_4_9 [m/s*1/s]: updated covariance entry: P_4_9
- *     [95] P_5_9 [m/s*1/s]: updated covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*1/s]: updated covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*1/s]: updated covariance entry: P_7_9
- *     [98] P_8_9 [1*1/s]: updated covariance entry: P_8_9
- *     [99] P_9_9 [1/s*1/s]: updated covariance entry: P_9_9
+ *     [89] P_9_8 [rad/s*1]: updated covariance entry: P_9_8
+ *     [90] P_0_9 [m*rad/s]: updated covariance entry: P_0_9
+ *     [91] P_1_9 [m*rad/s]: updated covariance entry: P_1_9
+ *     [92] P_2_9 [rad*rad/s]: updated covariance entry: P_2_9
+ *     [93] P_3_9 [m/s*rad/s]: updated covariance entry: P_3_9
+ *     [94] P_4_9 [m/s*rad/s]: updated covariance entry: P_4_9
+ *     [95] P_5_9 [m/s*rad/s]: updated covariance entry: P_5_9
+ *     [96] P_6_9 [rad/s*rad/s]: updated covariance entry: P_6_9
+ *     [97] P_7_9 [rad/s*rad/s]: updated covariance entry: P_7_9
+ *     [98] P_8_9 [1*rad/s]: updated covariance entry: P_8_9
+ *     [99] P_9_9 [rad/s*rad/s]: updated covariance entry: P_9_9
  *   output 2 'innov' (3 entries; res[2]):
  *     [0] x0_m [m]: innovation: axle centre P_o x
  *     [1] y0_m [m]: innovation: axle centre P_o y
- *     [2] phi_m [1]: innovation: heading (yaw), counter-clockwise from world x
+ *     [2] phi_m [rad]: innovation: heading (yaw), counter-clockwise from world x
  *   output 3 'nis' (1 entries; res[3]):
  *     [0] nis [1]: normalised innovation squared (chi-square with dim(y) degrees of freedom): nis
  */
