@@ -231,5 +231,23 @@ def _run(argv: Sequence[str] | None) -> int:
         return EXIT_OTHER
 
 
+def _exit_as_module(code: int) -> None:
+    """End ``python -m slipwmr.cli`` with ``code``, also after an interrupt.
+
+    Measured (tests/test_fuzz_cli.py, 14 of 300 SIGTERMs): after ``main`` returned 130,
+    ``python -m`` sometimes ended the process with SIGINT (return code -2) instead:
+    CPython's ``Py_RunMain`` (the ``-m`` path; ``-c`` and console scripts exit through
+    ``Py_Exit`` and never did) kills itself with SIGINT at the very end when its
+    "unhandled KeyboardInterrupt" flag is set, and a KeyboardInterrupt caught inside the
+    run can leave it set. An interrupted run has already cleaned up its outputs, so it
+    leaves through ``os._exit`` after flushing, with the code it reported.
+    """
+    if code == EXIT_INTERRUPTED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit_as_module(main())
