@@ -16,6 +16,7 @@ replaces a folder of someone else's files.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -26,10 +27,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from slipwmr.errors import InvalidParameterError
+from slipwmr.errors import InvalidParameterError, SlipwmrError
 
 #: the file that marks a folder as a slipwmr output (safe to replace as a whole)
 MARKER = ".slipwmr-output"
+#: errors that say the --out folder named cannot take a result (exit 2); others (ENOSPC, EIO,
+#: ...) are the machine's (exit 1)
+_WHERE_ERRNOS = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.EISDIR,
+                           errno.EEXIST, errno.ENAMETOOLONG, errno.EXDEV})
 _LEGACY = ("metrics.json", "report.md")
 
 
@@ -117,8 +122,11 @@ def atomic_output_dir(target: str | os.PathLike[str]) -> Iterator[Path]:
                     os.replace(old / path.name, path)
                 raise
     except OSError as exc:
-        raise InvalidParameterError(f"--out {path}: cannot write it ({exc.strerror or exc})"
-                                    ) from exc
+        what = f"--out {path}: cannot write it ({exc.strerror or exc})"
+        if exc.errno in _WHERE_ERRNOS:  # the folder asked for: the user's input (exit 2)
+            raise InvalidParameterError(what) from exc
+        # the machine's fault (disk full, I/O error): not bad input (exit 1)
+        raise SlipwmrError(f"{what}; the previous result is left as it was") from exc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         if old is not None:

@@ -156,6 +156,27 @@ def test_atomic_output_dir_swaps_whole(tmp_path: Path) -> None:
     assert sorted(p.name for p in target.iterdir()) == [MARKER, "b"]
 
 
+def test_disk_full_is_not_bad_input(tmp_path: Path) -> None:
+    """An OSError of the machine (ENOSPC) while writing: exit 1's SlipwmrError, not exit 2's
+    InvalidParameterError; a folder that refuses the result (EACCES): exit 2. Both leave the
+    previous result as it was."""
+    import errno
+
+    from slipwmr.errors import InvalidParameterError, SlipwmrError
+
+    target = tmp_path / "t"
+    with atomic_output_dir(target) as tmp:
+        (tmp / "a").write_text("1")
+    for code, exc_type in ((errno.ENOSPC, SlipwmrError), (errno.EACCES, InvalidParameterError)):
+        with pytest.raises(SlipwmrError) as info, atomic_output_dir(target) as tmp:
+            (tmp / "b").write_text("2")
+            raise OSError(code, os.strerror(code))
+        assert type(info.value) is exc_type, (code, info.value)
+        assert os.strerror(code) in str(info.value)
+        assert sorted(p.name for p in target.iterdir()) == [MARKER, "a"]
+    assert [p.name for p in tmp_path.iterdir()] == ["t"]
+
+
 def _spawn(argv: list[str]) -> subprocess.Popen[str]:
     return subprocess.Popen([sys.executable, "-m", "slipwmr.cli", *argv], text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
