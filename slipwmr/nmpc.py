@@ -1,0 +1,809 @@
+"""Issue 16, deliverable 2: a nonlinear model-predictive controller (NMPC) for parking.
+
+The controller regulates the robot to the goal pose (the origin, heading 0, at rest). It
+knows the **design plant** ``model_design_rhs`` (linear traction of Eq. 8 with both
+slips, wheel-speed inputs; loaded from ``generated/``, never retyped) with the
+parameters the controller believes: the Sec. 4.1 setup in the ideal world, the robot
+world's ``[controller_model]`` (tyre slopes at zero slip, ``eps_v`` of the plant tyre)
+in the robot world. It never sees the truth plant of the robot world (Magic Formula
+tyres, wheel spin, servo, sensors).
+
+**The optimal-control problem** solved at every sample ``t_k`` (ours), on ``N`` intervals
+of the control period ``Ts`` (horizon ``T_h = N Ts``), piecewise-constant wheel speeds::
+
+    min  sum_k Ts [q_pos |p_k|^2 + q_phi phi_k^2 + r_u |u_k|^2] + r_du sum_k |u_k - u_{k-1}|^2
+         + w_terminal * sum_i s_i
+    s.t. x_0 = x_meas,  x_{k+1} = Radau(x_k, u_k)  (multiple shooting),
+         |u_k| <= w_max (wheel-speed bound),  |u_k - u_{k-1}| <= Ts a_max,
+         |x_N| <= s  (terminal pose at the goal and at rest, an L1 exact penalty)
+
+* **Discretisation**: each interval is ``substeps`` steps of the L-stable 3-stage Radau
+  IIA method (the plant is stiff near rest, rate ~ ``|beta| 2 A / eps_v``); the stage
+  equations are constraints of the NLP. The collocation matrix is
+  :func:`slipwmr.optimal._radau`'s. The first predicted trajectory is checked against a
+  CVODES replay of the emitted plant (``tests/test_nmpc.py``).
+* **Torque bound**: the design plant has wheel-speed inputs and no torques; the motors'
+  ``tau_max`` enters as a wheel-acceleration bound ``a_max = tau_max / (I_w + m r^2 / 2)``
+  (the loaded wheel, pure rolling; ours), a rate bound on the commands.
+* **Terminal set**: the goal at rest is an equilibrium of the design plant (``u = 0``);
+  the terminal pose and velocities are penalised by an L1 exact penalty (always
+  feasible, equal to the hard constraint when ``w_terminal`` exceeds its multiplier),
+  so the plan of every sample arrives at the goal within the horizon. A quadratic stage
+  cost alone stalls a nonholonomic robot beside the goal (a lateral offset ``e`` costs
+  ``~e^2``, the manoeuvre removing it ``~e``).
+* **Computation delay**: with ``delay = 1`` (the robot world's ``[control]
+  delay_samples``) the command computed at ``t_k`` is applied from ``t_{k+1}``; the
+  first interval's input is then fixed to the command in force (the delay is predicted).
+* **Warm start**: the previous solution shifted by one interval (last input repeated,
+  last state held), multipliers shifted too.
+
+**Solvers** (``solver=``): ``"ipopt"`` (interior point, a full solve per sample, warm
+started), ``"sqp"`` (CasADi ``sqpmethod`` with the QP solver ``qrqp``, a full solve), and
+``"rti"`` (the real-time iteration: one ``sqpmethod`` step, one QP, per sample from the
+shifted guess). Every sample's wall time of the solver call is recorded. A step whose
+solve fails (IPOPT or SQP not converged, or the RTI's QP failing) is not silent: the
+controller applies the **shifted previous plan** (its next input) and counts the sample
+in ``status_counts`` / ``fallbacks``; after ``N - 1`` failures in a row, or a failed
+first solve, :class:`slipwmr.errors.OptimalControlError`.
+
+**Worlds**: ``"ideal"``: the design plant itself (Sec. 4.1 parameters), state feedback,
+integrated with RK4 (:class:`slipwmr.stepper.Stepper`, step below the stiff limit), no
+delay. ``"robot"``: the robot world's own blocks (:mod:`slipwmr.world.scenarios`: full
+plant with wheel angles, encoders/IMU/motion capture, pass-through estimator, the
+wheel-speed PI servo ``robot_servo`` with its torque and speed limits, RK4 sub-steps),
+wired by :func:`slipwmr.world.blocks.assemble` around a controller block that holds the
+NMPC's command in its state; the loop ticks at the servo rate in compiled windows of one
+control period, the NMPC runs in Python between windows. The NMPC reads the pose (motion
+capture), ``v1, v2`` (truth + ``velocity_noise``, as every robot-world law) and
+``eta_dot`` as the sensors deliver it (0 unless ``lateral_source = "truth"``).
+
+**Tunable gains** (:class:`NmpcGains`): ``horizon_s``, ``q_pos``, ``q_phi``, ``r_u``,
+``r_du``, ``w_terminal``; :data:`NMPC_GRID` is the 2 x 3 grid the comparison tunes over.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from slipwmr.errors import DivergenceError, InvalidParameterError, OptimalControlError
+from slipwmr.params import Setup, Start, check_finite, fmt, require, vector
+
+SETTLE_POS_M = 0.01
+SETTLE_PHI_RAD = 0.01
+#: success needs the robot inside the tolerance for at least this long before the end [s]
+HOLD_S = 3.0
+SOLVERS: tuple[str, ...] = ("ipopt", "sqp", "rti")
+WORLD_NAMES: tuple[str, ...] = ("ideal", "robot")
+DEFAULT_RATE_HZ = 20.0
+DEFAULT_T_FINAL = 15.0
+#: the comparison's tuning grid: two gains of :class:`NmpcGains`, three values each
+NMPC_GRID: dict[str, tuple[float, ...]] = {
+    "horizon_s": (1.5, 2.0, 3.0),
+    "q_pos": (3.0, 10.0, 30.0),
+}
+
+
+@dataclass(frozen=True)
+class NmpcGains:
+    """Tunable weights and horizon of the NMPC (see the module notes for the cost).
+
+    Attributes:
+        horizon_s: prediction horizon ``T_h`` [s] (``N = round(T_h / Ts)`` intervals).
+        q_pos: stage weight on ``x0^2 + y0^2`` [1/(m^2 s)].
+        q_phi: stage weight on ``phi^2`` [1/(rad^2 s)].
+        r_u: stage weight on ``th1'^2 + th2'^2`` [s/rad^2].
+        r_du: weight on the command steps ``|u_k - u_{k-1}|^2`` [s^2/rad^2].
+        w_terminal: L1 penalty on the terminal pose and velocities (per m, rad, m/s)
+            outside the terminal box.
+        tol_pos, tol_phi: half-widths of the terminal box on ``x0, y0`` [m] and ``phi``
+            [rad] (the velocities: 0). A box, not the point: the exact point makes the
+            feedback high-gain at the goal (a lateral offset ``e`` needs a heading
+            excursion ~ ``e / L`` over a short travel ``L``), and measured with the robot
+            world's motion-capture noise (0.5 mm, 1 mrad) the heading then wandered by
+            0.027 rad; inside the box only the small stage cost acts.
+        park_pos, park_phi: the park mode (ours, like the robot world's terminal phase):
+            once the measured ``|x0|, |y0| <= park_pos``, ``|phi| <= park_phi`` and both
+            wheel-centre speeds are below 1 cm/s, the command is 0 (the servo holds the
+            wheels) until the measured pose leaves twice that box; the NMPC keeps solving
+            (its timing and warm start stay current). Measured without it (terminal box
+            3 mm): the robot parks at the box's edge and the motion-capture noise moving
+            it across the edge drove the heading to 0.0092 rad at 10 Hz, 0.016 rad at
+            20 Hz. ``park_pos = 0`` disables it.
+        substeps: Radau IIA steps per shooting interval.
+    """
+
+    horizon_s: float = 2.0
+    q_pos: float = 10.0
+    q_phi: float = 2.0
+    r_u: float = 1e-3
+    r_du: float = 1e-3
+    w_terminal: float = 100.0
+    tol_pos: float = 3e-3
+    tol_phi: float = 3e-3
+    park_pos: float = 4e-3
+    park_phi: float = 4e-3
+    substeps: int = 1
+
+    def __post_init__(self) -> None:
+        check_finite(self)
+        require(0.1 <= self.horizon_s <= 30.0, "nmpc.horizon_s", self.horizon_s,
+                "must lie in [0.1, 30] s")
+        for k in ("q_pos", "q_phi", "w_terminal"):
+            require(getattr(self, k) > 0, f"nmpc.{k}", getattr(self, k), "must be > 0")
+        for k in ("r_u", "r_du", "tol_pos", "tol_phi", "park_pos", "park_phi"):
+            require(getattr(self, k) >= 0, f"nmpc.{k}", getattr(self, k), "must be >= 0")
+        require(isinstance(self.substeps, int) and 1 <= self.substeps <= 8, "nmpc.substeps",
+                self.substeps, "must be an integer in [1, 8]")
+
+    @classmethod
+    def from_mapping(cls, gains: Mapping[str, float] | None) -> NmpcGains:
+        """Defaults overridden by ``gains`` (unknown names raise)."""
+        if not gains:
+            return cls()
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(gains) - known)
+        if bad:
+            raise InvalidParameterError(f"unknown NMPC gain(s) {bad}; known: {sorted(known)}")
+        vals: dict[str, Any] = {k: (int(v) if k == "substeps" else float(v))
+                                for k, v in gains.items()}
+        return replace(cls(), **vals)
+
+
+@dataclass
+class StepResult:
+    """One NMPC sample.
+
+    Attributes:
+        u: the command [rad/s] (applied now, or from the next sample with a delay).
+        status: solver status (``"fallback: ..."`` when the shifted plan was used).
+        ok: the solve was accepted.
+        solve_time_s: wall time of the solver call.
+        iterations: solver iterations.
+    """
+
+    u: NDArray[np.float64]
+    status: str
+    ok: bool
+    solve_time_s: float
+    iterations: int
+
+
+@dataclass
+class Nmpc:
+    """The NMPC (build once with :func:`build`; call :meth:`step` every sample).
+
+    Attributes:
+        solver_name: ``ipopt``, ``sqp`` or ``rti``.
+        ts: control period [s]; n: intervals; delay: 0 or 1 sample.
+        p_model: the design plant's parameter vector the controller believes.
+        w_max: wheel-speed bound [rad/s]; du_max: command step bound per sample [rad/s].
+        gains: the weights.
+    """
+
+    solver_name: str
+    ts: float
+    n: int
+    delay: int
+    p_model: NDArray[np.float64]
+    w_max: float
+    du_max: float
+    gains: NmpcGains
+    solver: Any = None
+    nw: int = 0
+    idx_x: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    idx_u: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    idx_k: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    lbw: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    ubw: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    lbg: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    ubg: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    w0: NDArray[np.float64] | None = None
+    lam_x: NDArray[np.float64] | None = None
+    lam_g: NDArray[np.float64] | None = None
+    u_prev: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    fails_in_row: int = 0
+    init_solver: Any = None
+    plan_u: NDArray[np.float64] | None = None
+    first: dict[str, Any] | None = None
+    init_record: dict[str, Any] | None = None
+    idx_gint: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    _unshifted: bool = False
+    parked: bool = False
+
+    # --- warm start ----------------------------------------------------------------
+
+    def _shift(self, w: NDArray[np.float64]) -> NDArray[np.float64]:
+        out = w.copy()
+        for part in (self.idx_x, self.idx_u, self.idx_k):
+            a = w[part]
+            a_shift = np.concatenate([a[1:], a[-1:]], axis=0)
+            out[part] = a_shift
+        return out
+
+    def _shift_g(self, lam: NDArray[np.float64]) -> NDArray[np.float64]:
+        out = lam.copy()
+        a = lam[self.idx_gint]
+        out[self.idx_gint] = np.concatenate([a[1:], a[-1:]], axis=0)
+        return out
+
+    def _guess(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A pure-rolling path over the horizon (:func:`slipwmr.optimal._kinematic_guess`)."""
+        from slipwmr import generated as gen
+        from slipwmr.optimal import _kinematic_guess
+        from slipwmr.params import RobotParams
+
+        lab = list(gen.describe("model_design_rhs").input("p").labels)
+        rb = RobotParams(**{k: float(self.p_model[lab.index(k)])
+                            for k in ("m", "I", "I_w", "b", "d", "r")})
+        xs, us, _ = _kinematic_guess(x, self.n, rb, rb.r * self.w_max, self.n * self.ts)
+        w = np.zeros(self.nw)
+        w[self.idx_x] = xs.T
+        w[self.idx_u] = np.clip(us.T, -self.w_max, self.w_max)
+        w[self.idx_k] = np.repeat(xs.T[1:], 3 * self.gains.substeps, axis=0).reshape(
+            self.idx_k.shape)
+        return w
+
+    def initialise(self, x_meas: NDArray[np.float64]) -> dict[str, Any]:
+        """The first plan, before the run starts (the robot at rest): IPOPT from a
+        pure-rolling guess with up to 3,000 iterations, whatever the per-sample solver.
+
+        Returns:
+            Its record (status, iterations, wall time), also kept in ``init_record``.
+
+        Raises:
+            OptimalControlError: IPOPT did not solve it.
+        """
+        from slipwmr.optimal import SUCCESS
+
+        x = np.asarray(x_meas, float).ravel().copy()
+        x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
+        lbw, ubw = self.lbw.copy(), self.ubw.copy()
+        if self.delay:
+            lbw[self.idx_u[0]] = ubw[self.idx_u[0]] = self.u_prev
+        t0 = time.perf_counter()
+        sol = self.init_solver(x0=self._guess(x), lbx=lbw, ubx=ubw, lbg=self.lbg,
+                               ubg=self.ubg, p=np.concatenate([x, self.u_prev, self.p_model]))
+        wall = time.perf_counter() - t0
+        st = self.init_solver.stats()
+        status = str(st.get("return_status", "unknown"))
+        rec = {"solver": "ipopt", "status": status, "iterations": int(st.get("iter_count", 0)),
+               "solve_time_s": wall}
+        if status not in SUCCESS:
+            raise OptimalControlError(f"NMPC: the initial plan failed (IPOPT status {status}, "
+                                      f"{rec['iterations']} iterations)", status=status,
+                                      stats=rec)
+        self.w0 = np.asarray(sol["x"]).ravel()
+        self.lam_x = np.asarray(sol["lam_x"]).ravel()
+        self.lam_g = np.asarray(sol["lam_g"]).ravel()
+        self.plan_u = self.w0[self.idx_u]
+        self.init_record = rec
+        self._unshifted = True
+        return rec
+
+    # --- one sample ------------------------------------------------------------------
+
+    def step(self, x_meas: NDArray[np.float64]) -> StepResult:
+        """Solve from the measured design-plant state ``[x0, y0, phi, eta', v1, v2]``.
+
+        Returns:
+            The command and the solve's record (a failed solve falls back to the shifted
+            plan; see the module notes).
+
+        Raises:
+            OptimalControlError: the first solve failed, or ``n - 1`` in a row did.
+        """
+        import casadi as ca
+
+        x = np.asarray(x_meas, float).ravel().copy()
+        x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
+        if self.w0 is None:
+            self.initialise(x)
+        assert self.w0 is not None
+        if self._unshifted:  # the initial plan starts at this very sample
+            w0 = self.w0.copy()
+            lam_x, lam_g = self.lam_x, self.lam_g
+            self._unshifted = False
+        else:
+            w0 = self._shift(self.w0)
+            # keep the warm start on the measured branch of the heading
+            ph = w0[self.idx_x[:, 2]]
+            w0[self.idx_x[:, 2]] = ph - 2 * math.pi * round((ph[0] - x[2]) / (2 * math.pi))
+            w0[self.idx_x[0]] = x
+            lam_x = None if self.lam_x is None else self._shift(self.lam_x)
+            lam_g = None if self.lam_g is None else self._shift_g(self.lam_g)
+        lbw, ubw = self.lbw.copy(), self.ubw.copy()
+        if self.delay:  # the first interval runs on the command already in force
+            lbw[self.idx_u[0]] = ubw[self.idx_u[0]] = self.u_prev
+        par = np.concatenate([x, self.u_prev, self.p_model])
+        args: dict[str, Any] = {"x0": w0, "lbx": lbw, "ubx": ubw, "lbg": self.lbg,
+                                "ubg": self.ubg, "p": par}
+        if lam_x is not None and lam_g is not None:
+            args["lam_x0"], args["lam_g0"] = lam_x, lam_g
+        t0 = time.perf_counter()
+        sol = self.solver(**args)
+        wall = time.perf_counter() - t0
+        st = self.solver.stats()
+        status = str(st.get("return_status", "unknown"))
+        iters = int(st.get("iter_count", 0))
+        wv = np.asarray(sol["x"]).ravel()
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(wv)))
+        if self.solver_name == "rti":  # one SQP step by design: accept unless the QP failed
+            ok = status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded") and bool(
+                np.all(np.isfinite(wv)))
+        elif self.solver_name == "ipopt":
+            from slipwmr.optimal import SUCCESS
+
+            ok = ok and status in SUCCESS
+        k_cmd = 1 if self.delay else 0
+        if ok:
+            self.w0 = wv
+            self.lam_x = np.asarray(sol["lam_x"]).ravel()
+            self.lam_g = np.asarray(sol["lam_g"]).ravel()
+            self.fails_in_row = 0
+            self.plan_u = wv[self.idx_u]
+            u = self.plan_u[k_cmd].copy()
+            if self.first is None:
+                self.first = {"x": wv[self.idx_x].copy(), "u": wv[self.idx_u].copy(),
+                              "p": self.p_model.copy(), "ts": self.ts}
+        else:
+            if self.plan_u is None:
+                raise OptimalControlError(
+                    f"NMPC ({self.solver_name}): the first solve failed (status {status}, "
+                    f"{iters} iterations)", status=status, stats={"iter_count": iters})
+            self.fails_in_row += 1
+            if self.fails_in_row >= self.n - 1:
+                raise OptimalControlError(
+                    f"NMPC ({self.solver_name}): {self.fails_in_row} solves failed in a row "
+                    f"(last status {status}); the shifted plan is used up", status=status,
+                    stats={"iter_count": iters})
+            self.plan_u = np.concatenate([self.plan_u[1:], self.plan_u[-1:]], axis=0)
+            u = self.plan_u[k_cmd].copy()
+            if self.w0 is not None:
+                self.w0 = self._shift(self.w0)
+            status = f"fallback: {status}"
+        u = np.clip(u, -self.w_max, self.w_max)
+        q = self.gains
+        if q.park_pos > 0:
+            f = 2.0 if self.parked else 1.0
+            inside = (max(abs(x[0]), abs(x[1])) <= f * q.park_pos and abs(x[2]) <= f * q.park_phi)
+            self.parked = inside and (self.parked or max(abs(x[4]), abs(x[5])) < 0.01)
+            if self.parked:
+                u = np.zeros(2)
+                status = f"parked ({status})"
+        # the command in force during the next solve's first interval (with a delay), and
+        # the reference of its command-step cost and bound (either way)
+        self.u_prev = u.copy()
+        return StepResult(u, status, ok, wall, iters)
+
+
+def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = None, *,
+          solver: str = "ipopt", delay: int = 0, w_max: float = 60.0,
+          du_max: float = math.inf, qpsol: str = "qrqp") -> Nmpc:
+    """Build the NMPC's NLP on ``model_design_rhs`` and its solver.
+
+    Args:
+        p_model: the design plant's ``p`` (labels of ``model_design_rhs``).
+        ts: control period [s] (= the shooting interval).
+        gains: weights and horizon (default :class:`NmpcGains`).
+        solver: ``ipopt``, ``sqp`` or ``rti``.
+        delay: 0 or 1 sample of computation delay.
+        w_max: wheel-speed bound [rad/s].
+        du_max: bound on the command step per sample [rad/s].
+
+    Raises:
+        InvalidParameterError: a bad solver name, period or delay.
+    """
+    import casadi as ca
+
+    from slipwmr import generated as gen
+    from slipwmr.optimal import _radau
+
+    gains = gains or NmpcGains()
+    require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
+    require(math.isfinite(ts) and 1e-3 <= ts <= 1.0, "ts", ts, "must lie in [1 ms, 1 s]")
+    require(delay in (0, 1), "delay", delay, "must be 0 or 1")
+    require(math.isfinite(w_max) and w_max > 0, "w_max", w_max, "must be > 0")
+    n = max(2, round(gains.horizon_s / ts))
+    require(n <= 200, "nmpc.horizon_s", gains.horizon_s,
+            f"gives {n} intervals at Ts = {fmt(ts)} s (at most 200)")
+    rhs = gen.load("model_design_rhs")
+    nx, nu, npm = rhs.numel_in(0), rhs.numel_in(1), rhs.numel_in(2)
+    m_sub = gains.substeps
+    _, c = _radau()
+    par = ca.SX.sym("par", nx + nu + npm)
+    xm, up, pm = par[:nx], par[nx:nx + nu], par[nx + nu:]
+    h = ts / m_sub
+    w_parts: list[Any] = []
+    g: list[Any] = []
+    lbg: list[float] = []
+    ubg: list[float] = []
+    cost = ca.SX(0)
+    idx_x, idx_u, idx_k = [], [], []
+    off = 0
+
+    def var(name: str, size: int) -> tuple[Any, list[int]]:
+        nonlocal off
+        v = ca.SX.sym(name, size)
+        w_parts.append(v)
+        ids = list(range(off, off + size))
+        off += size
+        return v, ids
+
+    xk, ids = var("x0", nx)
+    idx_x.append(ids)
+    g.append(xk - xm)
+    lbg += [0.0] * nx
+    ubg += [0.0] * nx
+    u_last = up
+    q = gains
+    lbw: list[float] = [-math.inf] * nx
+    ubw: list[float] = [math.inf] * nx
+    idx_g = []
+    for k in range(n):
+        g_start = len(lbg)
+        uk, ids = var(f"u{k}", nu)
+        idx_u.append(ids)
+        lbw += [-w_max] * nu
+        ubw += [w_max] * nu
+        stage, ids = var(f"K{k}", nx * 3 * m_sub)
+        idx_k.append(ids)
+        lbw += [-math.inf] * (nx * 3 * m_sub)
+        ubw += [math.inf] * (nx * 3 * m_sub)
+        start = xk
+        for s in range(m_sub):
+            pts = [start] + [stage[nx * (3 * s + j): nx * (3 * s + j + 1)] for j in range(3)]
+            for j in range(1, 4):
+                xp = sum(c[r, j] * pts[r] for r in range(4))
+                g.append(h * rhs(pts[j], uk, pm) - xp)
+                lbg += [0.0] * nx
+                ubg += [0.0] * nx
+            start = pts[3]
+        cost += ts * (q.q_pos * (xk[0] ** 2 + xk[1] ** 2) + q.q_phi * xk[2] ** 2
+                      + q.r_u * ca.sumsqr(uk))
+        cost += q.r_du * ca.sumsqr(uk - u_last)
+        if math.isfinite(du_max):
+            g.append(uk - u_last)
+            lbg += [-du_max] * nu
+            ubg += [du_max] * nu
+        u_last = uk
+        xk, ids = var(f"x{k + 1}", nx)
+        idx_x.append(ids)
+        lbw += [-math.inf] * nx
+        ubw += [math.inf] * nx
+        g.append(start - xk)
+        lbg += [0.0] * nx
+        ubg += [0.0] * nx
+        idx_g.append(list(range(g_start, len(lbg))))
+    s_t, _ = var("s_terminal", nx)
+    lbw += [0.0] * nx
+    ubw += [math.inf] * nx
+    g.append(xk - s_t)
+    g.append(xk + s_t)
+    tol = [q.tol_pos, q.tol_pos, q.tol_phi] + [0.0] * (nx - 3)
+    lbg += [-math.inf] * nx + [-v for v in tol]
+    ubg += tol + [math.inf] * nx
+    cost += q.w_terminal * ca.sum1(s_t)
+    wv = ca.vertcat(*w_parts)
+    nlp = {"x": wv, "f": cost, "g": ca.vertcat(*g), "p": par}
+    init = ca.nlpsol("nmpc_init", "ipopt", nlp, _ipopt_opts(3000))
+    if solver == "ipopt":
+        nlpsolver = ca.nlpsol("nmpc", "ipopt", nlp, _ipopt_opts(100, warm=True))
+    else:
+        # Gauss-Newton: the cost is quadratic (plus the linear slack term), so its exact
+        # Hessian is constant; the constraints' curvature is left out, so every QP is
+        # convex
+        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].numel())
+        hess = ca.hessian(cost, wv)[0]
+        hfun = ca.Function("nmpc_gn_hess", [wv, par, lam_f, lam_g], [lam_f * hess],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        nlpsolver = ca.nlpsol("nmpc", "sqpmethod", nlp,
+                              {**_sqp_opts(solver, qpsol), "hess_lag": hfun})
+    return Nmpc(solver, ts, n, delay, np.asarray(p_model, float), w_max, du_max, gains,
+                nlpsolver, off, np.array(idx_x), np.array(idx_u), np.array(idx_k),
+                np.array(lbw), np.array(ubw), np.array(lbg), np.array(ubg), init_solver=init,
+                idx_gint=np.array(idx_g))
+
+
+def _ipopt_opts(max_iter: int, warm: bool = False) -> dict[str, Any]:
+    opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-6,
+                            "ipopt.fixed_variable_treatment": "make_constraint"}
+    if warm:
+        # measured on the robot world's Sec. 4.1 run: mu_init 1e-3 and tol 1e-6 took 9-14
+        # iterations per warm-started sample, mu_init 1e-5 and tol 1e-4 take 2-5
+        opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5,
+                     "ipopt.tol": 1e-4, "ipopt.warm_start_bound_push": 1e-6,
+                     "ipopt.warm_start_mult_bound_push": 1e-6})
+    return opts
+
+
+def _sqp_opts(solver: str, qpsol: str) -> dict[str, Any]:
+    qp_opts: dict[str, Any] = ({"print_iter": False, "print_header": False,
+                                "print_info": False, "error_on_fail": False}
+                               if qpsol == "qrqp" else
+                               {"osqp.verbose": False, "error_on_fail": False,
+                                "warm_start_primal": True, "warm_start_dual": True,
+                                "osqp.eps_abs": 1e-6, "osqp.eps_rel": 1e-6,
+                                "osqp.polish": True})
+    return {"qpsol": qpsol, "print_time": False, "print_header": False,
+            "print_iteration": False, "print_status": False, "error_on_fail": False,
+            "qpsol_options": qp_opts, "max_iter": 1 if solver == "rti" else 30,
+            "tol_pr": 1e-6, "tol_du": 1e-6,
+            **({"max_iter_ls": 0} if solver == "rti" else {})}
+
+
+# --- worlds ------------------------------------------------------------------------------
+
+
+@dataclass
+class Trace:
+    """A closed-loop NMPC run, per servo tick (robot) or integration step (ideal).
+
+    Attributes:
+        t: times [s]; x: plant states ``(n, nx)`` with ``labels``; u_wheel: wheel speeds
+            ``th1', th2'`` [rad/s] (the plant's in the robot world, the inputs in the
+            ideal world); cmd: the NMPC command in force [rad/s]; tau: applied torques
+            [N m] (robot world; NaN in the ideal world).
+        samples: per control sample ``t``, ``solve_time_s``, ``status``, ``iterations``.
+        info: world, rates, substeps, parameters.
+    """
+
+    t: NDArray[np.float64]
+    x: NDArray[np.float64]
+    labels: tuple[str, ...]
+    u_wheel: NDArray[np.float64]
+    cmd: NDArray[np.float64]
+    tau: NDArray[np.float64]
+    samples: list[dict[str, Any]]
+    info: dict[str, Any]
+
+
+def _check_run(rate_hz: float, t_final: float) -> int:
+    require(math.isfinite(rate_hz) and 1.0 <= rate_hz <= 200.0, "rate_hz", rate_hz,
+            "must lie in [1, 200] Hz")
+    require(math.isfinite(t_final) and 0 < t_final <= 600.0, "t_final", t_final,
+            "must lie in (0, 600] s")
+    n = t_final * rate_hz
+    require(abs(n - round(n)) < 1e-6 * max(1.0, n) and round(n) >= 1, "t_final", t_final,
+            f"must be a multiple of the control period 1/rate = {fmt(1 / rate_hz)} s")
+    return int(round(n))
+
+
+def _diverged(x: NDArray[np.float64], labels: tuple[str, ...]) -> str | None:
+    from slipwmr.regulation import BOUNDS
+
+    if not np.all(np.isfinite(x)):
+        return "non-finite state"
+    for i, lab in enumerate(labels):
+        if lab in BOUNDS:
+            lo, hi = BOUNDS[lab]
+            if not lo <= x[i] <= hi:
+                return f"{lab} = {x[i]:.4g} left [{lo:g}, {hi:g}]"
+    return None
+
+
+def run_ideal(start: Start, setup: Setup, gains: NmpcGains, *, rate_hz: float,
+              t_final: float, solver: str = "ipopt", qpsol: str = "qrqp",
+              w_max: float | None = None) -> Trace:
+    """The NMPC on the design plant itself (state feedback, no delay, no noise).
+
+    The plant is ``model_design_rhs`` with the setup's parameters, integrated by RK4
+    (:class:`slipwmr.stepper.Stepper`) with steps below its stiff limit
+    (:func:`slipwmr.regulation.stiff_rate`, ``h rate <= 2``), inputs held over each
+    control period; the NMPC's model is the same plant (it knows it exactly).
+    """
+    from slipwmr.optimal import Bounds, design_params
+    from slipwmr.regulation import stiff_rate
+    from slipwmr.stepper import Stepper
+
+    n_samples = _check_run(rate_hz, t_final)
+    ts = 1.0 / rate_hz
+    b = Bounds.robot_world()
+    w_max = b.w_max if w_max is None else w_max
+    p = design_params(setup)
+    rb = setup.robot
+    a_max = b.tau_max / (rb.I_w + rb.m * rb.r**2 / 2)
+    ctl = build(p, ts, gains, solver=solver, delay=0, w_max=w_max, du_max=a_max * ts,
+                qpsol=qpsol)
+    n_rec = max(1, round(ts / 0.005))  # rows every <= 5 ms
+    h_rec = ts / n_rec
+    sub = max(1, math.ceil(stiff_rate(setup, "baseline") * h_rec / 2.0))
+    stepper = Stepper("model_design_rhs", h_rec, sub, params=p)
+    labels = tuple(stepper.labels["x"])
+    x = start.state()
+    ts_, xs_, us_, cs_ = [0.0], [x.copy()], [], []
+    samples: list[dict[str, Any]] = []
+    for k in range(n_samples):
+        r = ctl.step(x)
+        samples.append({"t": k * ts, "solve_time_s": r.solve_time_s, "status": r.status,
+                        "iterations": r.iterations})
+        for j in range(n_rec):
+            us_.append(r.u.copy())
+            cs_.append(r.u.copy())
+            x = stepper.step(x, r.u)
+            ts_.append(k * ts + (j + 1) * h_rec)
+            xs_.append(x.copy())
+        why = _diverged(x, labels)
+        if why:
+            raise DivergenceError(f"NMPC ideal world diverged at t = {ts_[-1]:.3f} s: {why}",
+                                  t=ts_[-1], state=x)
+    us_.append(us_[-1])
+    cs_.append(cs_[-1])
+    u_arr = np.array(us_)
+    return Trace(np.array(ts_), np.array(xs_), labels, u_arr, np.array(cs_),
+                 np.full_like(u_arr, np.nan), samples,
+                 {"world": "ideal", "control_rate_hz": rate_hz, "delay_samples": 0,
+                  "rk4_step_s": h_rec / sub, "plant": "model_design_rhs",
+                  "plant_params": dict(zip(
+                      _design_labels(), p.tolist(), strict=True)),
+                  "model_params": dict(zip(_design_labels(), p.tolist(), strict=True)),
+                  "w_max_rad_s": w_max, "du_max_rad_s_per_sample": a_max * ts,
+                  "intervals": ctl.n, "init": ctl.init_record, "first_plan": ctl.first})
+
+
+def _design_labels() -> tuple[str, ...]:
+    from slipwmr import generated as gen
+
+    return tuple(gen.describe("model_design_rhs").input("p").labels)
+
+
+def _hold_block() -> Any:
+    """The controller block of the robot-world loop: the NMPC's command, held in its state
+    (the Python loop writes the command into the state between windows)."""
+    import casadi as ca
+
+    from slipwmr.world.blocks import Block
+
+    xhat, xk, p = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 2), ca.SX.sym("p_ctl", 0)
+    fn = ca.Function("controller", [xhat, xk, p], [xk, xk], ["xhat", "xk", "p_ctl"],
+                     ["cmd", "xk_next"])
+    return Block("controller", fn, np.zeros(0), np.zeros(2), ("w_cmd1", "w_cmd2"),
+                 ("rad/s", "rad/s"), ("w_ref1", "w_ref2"), ("rad/s", "rad/s"),
+                 doc="NMPC wheel-speed command, held between samples (set by the Python loop)")
+
+
+def robot_world_loop(start: Start, rate_hz: float, world: Any = None,
+                     robot_cfg: Any = None) -> tuple[Any, dict[str, Any]]:
+    """The robot world's blocks around the NMPC's hold block, wired by ``assemble``.
+
+    Plant ``full_plant``, ``robot_sensors``, ``pass_through_estimator``,
+    ``wheel_speed_servo`` (the NMPC commands wheel speeds), RK4 sub-steps from the
+    world's stiff-rate rule (:func:`slipwmr.world.scenarios.substeps_for`).
+
+    Returns:
+        The :class:`slipwmr.world.blocks.WorldLoop` and a description (controller model,
+        ticks per sample, substeps, the plant's initial state).
+    """
+    from slipwmr.world import scenarios as sc
+    from slipwmr.world.blocks import assemble
+    from slipwmr.world.params import World
+    from slipwmr.world.run import RobotRegulation
+
+    cfg = (robot_cfg or RobotRegulation()).resolved()
+    w = world or cfg.world
+    w = replace(w, control=replace(w.control, rate_hz=rate_hz))
+    n_c, n_m = w.check(cfg.robot, rate_hz)
+    p_full = cfg.tyre.p_full(cfg.robot)
+    model = sc.controller_model(w, cfg.robot, p_full, cfg.tyre.eps_v)
+    slopes = sc.controller_model(World(), cfg.robot, p_full, cfg.tyre.eps_v)
+    rate = sc.stiff_rate(p_full, (slopes["alpha"], slopes["beta"]))
+    sub = sc.substeps_for(rate, w.actuators.ts, cfg.substep_factor)
+    x0 = np.array([*start.state(), 0.0, 0.0, 0.0, 0.0])
+    loop = assemble(sc.full_plant(p_full), sc.wheel_speed_servo(w), _hold_block(),
+                    sc.pass_through_estimator(), sc.robot_sensors(w, p_full, n_m, x0),
+                    ts=w.actuators.ts, substeps=sub, name="world_nmpc")
+    return loop, {"controller_model": model, "n_control_ticks": n_c, "n_mocap_ticks": n_m,
+                  "substeps": sub, "x0": x0, "world": w, "robot": cfg.robot,
+                  "tyre": cfg.tyre, "stiff_rate_1_s": rate}
+
+
+def _window_functions(loop: Any, n_c: int) -> tuple[Any, Any]:
+    """Compiled ``measure(z, w, P) -> y`` and ``window(z, W, P) -> (Z, rows)``: one tick's
+    sensor reading, and ``n_c`` ticks of :attr:`WorldLoop.tick` (the world's own wiring)."""
+    import casadi as ca
+
+    from slipwmr.engine import compile_functions
+
+    nx, nxd, nw, nP = loop.nx, loop.nxd, loop.nw, loop.P.size
+    nu = len(loop.labels["u"])
+    z, w, t, P = ca.SX.sym("z", nx + nxd), ca.SX.sym("w", nw), ca.SX.sym("t"), ca.SX.sym(
+        "P", nP)
+    x1, xd1, u = loop.tick(z[:nx], z[nx:], w, t, P)
+    row = loop.rows(z[:nx], z[nx:], w, t, P)
+    ny = len(loop.blocks["sensors"].out_labels)
+    y = row[nx + nxd + nu: nx + nxd + nu + ny]
+    one = ca.Function("nmpc_tick", [z, w, t, P], [ca.vertcat(x1, xd1), ca.vertcat(
+        x1[:nx], u)], ["z", "w", "t", "P"], ["z_next", "row"])
+    meas = ca.Function("nmpc_world_measure", [z, w, P], [y], ["z", "w", "P"], ["y"])
+    acc = one.mapaccum("nmpc_acc", n_c)
+    Z, W, Pm = ca.MX.sym("z", nx + nxd), ca.MX.sym("W", nw, n_c), ca.MX.sym("P", nP)
+    zs, rows = acc(Z, W, ca.MX.zeros(1, n_c), ca.repmat(Pm, 1, n_c))
+    win = ca.Function(f"nmpc_world_window_{n_c}", [Z, W, Pm], [zs, rows], ["z", "W", "P"],
+                      ["Z", "rows"])
+    (m2, w2), _ = compile_functions([meas, win], name=f"nmpc_world_{n_c}")
+    return m2, w2
+
+
+def run_robot(start: Start, gains: NmpcGains, *, rate_hz: float, t_final: float,
+              solver: str = "ipopt", qpsol: str = "qrqp", world: Any = None,
+              robot_cfg: Any = None) -> Trace:
+    """The NMPC as the controller of the robot world (see the module notes).
+
+    Each control sample: the sensors' reading at the sample tick (the same noise row the
+    tick uses), the pass-through estimator, the NMPC on ``xhat[:6]``; its command enters
+    the hold block's state (from this sample, or from the next with ``delay_samples =
+    1``), and ``n_c`` servo ticks run in one compiled window.
+    """
+    from slipwmr.world.loop import noise_rows
+
+    n_samples = _check_run(rate_hz, t_final)
+    loop, info = robot_world_loop(start, rate_hz, world, robot_cfg)
+    w = info["world"]
+    n_c = info["n_control_ticks"]
+    delay = int(w.control.delay_samples)
+    model = info["controller_model"]
+    p_model = vector(_design_labels(), extra=model)
+    rb = info["robot"]
+    a = w.actuators
+    mu = float(w.controller_model.given().get("mu", info["tyre"].mu))
+    a_max = min(a.tau_max / (model["I_w"] + model["m"] * model["r"] ** 2 / 2),
+                mu * rb.g / model["r"])
+    ts = 1.0 / rate_hz
+    ctl = build(p_model, ts, gains, solver=solver, delay=delay, w_max=a.w_max,
+                du_max=a_max * ts, qpsol=qpsol)
+    measure, window = _window_functions(loop, n_c)
+    ns = loop.blocks["sensors"].state0.size
+    noise = noise_rows(int(w.sensors.seed), n_samples * n_c, loop.nw)
+    z = np.concatenate([info["x0"], loop.xd0])
+    nx = loop.nx
+    labels = tuple(loop.labels["x"])
+    ts_, xs_, uw_, cs_, tau_ = [], [], [], [], []
+    samples: list[dict[str, Any]] = []
+    cmd_in_force = np.zeros(2)
+    for k in range(n_samples):
+        wk = noise[k * n_c:(k + 1) * n_c]
+        y = np.asarray(measure(z, wk[0], loop.P)).ravel()
+        r = ctl.step(y[:6])
+        samples.append({"t": k * ts, "solve_time_s": r.solve_time_s, "status": r.status,
+                        "iterations": r.iterations})
+        applied = cmd_in_force if delay else r.u
+        z[nx + ns:nx + ns + 2] = applied
+        zs, rows = window(z, wk.T, loop.P)
+        zs, rows = np.asarray(zs), np.asarray(rows)
+        xr = rows[:nx].T
+        ts_.append(k * ts + np.arange(n_c) * a.ts)
+        xs_.append(xr)
+        uw_.append(xr[:, 6:8])
+        tau_.append(rows[nx:nx + 2].T)
+        cs_.append(np.tile(applied, (n_c, 1)))
+        z = zs[:, -1].copy()
+        cmd_in_force = r.u.copy()
+        why = _diverged(z[:nx], labels)
+        if why:
+            raise DivergenceError(f"NMPC robot world diverged at t = {(k + 1) * ts:.3f} s: "
+                                  f"{why}", t=(k + 1) * ts, state=z[:nx])
+    t = np.concatenate([*ts_, [n_samples * ts]])
+    x = np.vstack([*xs_, z[None, :nx]])
+    uw = np.vstack([*uw_, z[None, 6:8]])
+    cm = np.vstack([*cs_, cmd_in_force[None, :]])
+    tau = np.vstack([*tau_, tau_[-1][-1:]])
+    return Trace(t, x, labels, uw, cm, tau, samples,
+                 {"world": "robot", "control_rate_hz": rate_hz, "delay_samples": delay,
+                  "servo_rate_hz": a.servo_rate_hz, "rk4_substeps_per_tick": loop.substeps,
+                  "plant": "model_full_rhs (+ wheel angles), Magic Formula tyre",
+                  "plant_robot": asdict(rb), "plant_tyre": asdict(info["tyre"]),
+                  "model_params": dict(model), "sources": loop.sources,
+                  "settings": w.as_dict(), "w_max_rad_s": a.w_max,
+                  "du_max_rad_s_per_sample": a_max * ts, "intervals": ctl.n,
+                  "init": ctl.init_record, "first_plan": ctl.first})
