@@ -34,7 +34,7 @@ from slipwmr.errors import (
 
 #: modules that contribute a subcommand through add_parser/run
 COMMAND_MODULES = ("slipwmr.regulation", "slipwmr.turning", "slipwmr.reproduce", "slipwmr.animate",
-                   "slipwmr.sweep.cli", "slipwmr.optimal", "slipwmr.compare")
+                   "slipwmr.sweep.cli", "slipwmr.optimal", "slipwmr.compare", "slipwmr.nmpc")
 
 EXIT_INVALID, EXIT_DIVERGED, EXIT_STALE, EXIT_OTHER, EXIT_INTERRUPTED = 2, 3, 4, 1, 130
 EXIT_CODES: dict[int, str] = {

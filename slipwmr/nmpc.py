@@ -85,8 +85,13 @@ SETTLE_PHI_RAD = 0.01
 HOLD_S = 3.0
 SOLVERS: tuple[str, ...] = ("ipopt", "sqp", "rti")
 WORLD_NAMES: tuple[str, ...] = ("ideal", "robot")
-DEFAULT_RATE_HZ = 20.0
-DEFAULT_T_FINAL = 15.0
+DEFAULT_RATE_HZ = 10.0
+DEFAULT_T_FINAL = 12.0
+#: the ideal world's speed regularisation [m/s] (the robot world's plant tyre value,
+#: ``slipwmr.world.run.ROBOT_EPS_V``): at the Sec. 4.1 design value 1e-3 the slip
+#: dynamics are not resolved by the 100 ms shooting intervals (the NLP is nearly
+#: non-smooth at v = 0) and IPOPT hit its iteration limit within 2 s (measured)
+IDEAL_EPS_V = 0.05
 #: the comparison's tuning grid: two gains of :class:`NmpcGains`, three values each
 NMPC_GRID: dict[str, tuple[float, ...]] = {
     "horizon_s": (1.5, 2.0, 3.0),
@@ -807,3 +812,206 @@ def run_robot(start: Start, gains: NmpcGains, *, rate_hz: float, t_final: float,
                   "settings": w.as_dict(), "w_max_rad_s": a.w_max,
                   "du_max_rad_s_per_sample": a_max * ts, "intervals": ctl.n,
                   "init": ctl.init_record, "first_plan": ctl.first})
+
+
+# --- metrics, the comparison's entry point -----------------------------------------------
+
+
+def _stats(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"median": None, "p99": None, "max": None, "mean": None, "n": 0}
+    a = np.asarray(values, float)
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "mean": float(a.mean()), "n": int(a.size)}
+
+
+def trace_metrics(tr: Trace, hold_s: float = HOLD_S) -> dict[str, Any]:
+    """Settle time, final errors, peak wheel speed, energy and solve-time statistics.
+
+    ``settle_time_s``: the first time from which the TRUE pose stays inside 1 cm /
+    0.01 rad to the end (``None`` if it is outside at the end); ``success``: settled at
+    least ``hold_s`` before the end. Energy ``integral (th1'^2 + th2'^2) dt`` [rad^2/s]
+    (trapezoid over the ticks; the plant's wheel speeds in the robot world, the inputs
+    in the ideal world).
+    """
+    t, x = tr.t, tr.x
+    pos = np.hypot(x[:, 0], x[:, 1])
+    phi = np.arctan2(np.sin(x[:, 2]), np.cos(x[:, 2]))
+    inside = (pos <= SETTLE_POS_M) & (np.abs(phi) <= SETTLE_PHI_RAD)
+    settle = None
+    if inside[-1]:
+        out = np.nonzero(~inside)[0]
+        settle = float(t[0] if out.size == 0 else t[out[-1] + 1])
+    w2 = np.sum(tr.u_wheel**2, axis=1)
+    energy = float(np.sum(0.5 * (w2[1:] + w2[:-1]) * np.diff(t)))
+    solve = [s["solve_time_s"] for s in tr.samples]
+    counts = Counter(s["status"] for s in tr.samples)
+    period = 1.0 / tr.info["control_rate_hz"]
+    st = _stats(solve)
+    return {
+        "world": tr.info["world"],
+        "success": bool(settle is not None and t[-1] - settle >= hold_s),
+        "settle_time_s": settle,
+        "hold_s": hold_s,
+        "final_pos_err_m": float(pos[-1]),
+        "final_phi_err_rad": float(abs(phi[-1])),
+        "max_pos_err_after_settle_m": None if settle is None else float(
+            pos[t >= settle].max()),
+        "max_phi_err_after_settle_rad": None if settle is None else float(
+            np.abs(phi[t >= settle]).max()),
+        "peak_wheel_speed_rad_s": float(np.max(np.abs(tr.u_wheel))),
+        "peak_torque_N_m": (None if np.all(np.isnan(tr.tau)) else
+                            float(np.nanmax(np.abs(tr.tau)))),
+        "energy": energy,
+        "energy_unit": "rad^2/s",
+        "control_rate_hz": tr.info["control_rate_hz"],
+        "control_period_s": period,
+        "solve_time_s": st,
+        "solve_time_p99_s": st["p99"],
+        "real_time": bool(st["p99"] is not None and st["p99"] < period),
+        "iterations": _stats([float(s["iterations"]) for s in tr.samples]),
+        "status_counts": dict(counts),
+        "fallbacks": int(sum(v for k, v in counts.items() if "fallback" in k)),
+        "parked_samples": int(sum(v for k, v in counts.items() if k.startswith("parked"))),
+        "samples": len(tr.samples),
+        "t_final_s": float(t[-1]),
+    }
+
+
+def nmpc_regulate(start: Start, setup: Setup | None = None, *, world: str = "ideal",
+                  gains: Mapping[str, float] | None = None, t_final: float = DEFAULT_T_FINAL,
+                  rate_hz: float = 10.0, solver: str = "ipopt", qpsol: str = "qrqp",
+                  eps_v: float | None = None, robot_world: Any = None,
+                  raise_errors: bool = False) -> dict[str, Any]:
+    """Park with the NMPC from ``start``; the comparison's entry point.
+
+    Args:
+        start: the start pose at rest.
+        setup: ideal world: the design plant's robot and traction (default Sec. 4.1);
+            robot world: its ``robot`` is the plant's robot (the tyre is the robot world's).
+        world: ``"ideal"`` or ``"robot"``.
+        gains: overrides of :class:`NmpcGains` by name (e.g. from :data:`NMPC_GRID`).
+        t_final: horizon of the run [s] (a multiple of ``1 / rate_hz``).
+        rate_hz: control rate [Hz] (robot world: must divide the 1 kHz servo rate).
+        solver: ``ipopt`` (default: measured the fastest, see the README), ``sqp``, ``rti``.
+        qpsol: QP solver of ``sqp`` / ``rti``: ``qrqp`` or ``osqp``.
+        eps_v: ideal world only: the design plant's (and the NMPC's) speed
+            regularisation; ``None`` = :data:`IDEAL_EPS_V`; give the setup's value to run
+            its own (measured at 1e-3 m/s: IPOPT hits its iteration limit within 2 s).
+        robot_world: robot world only: a :class:`slipwmr.world.params.World`.
+        raise_errors: raise a failed solve / divergence instead of returning it.
+
+    Returns:
+        :func:`trace_metrics` plus ``gains``, ``solver``, ``start``, ``world_info``; on a
+        failure (unless ``raise_errors``) ``success = False`` and ``error``.
+
+    Raises:
+        InvalidParameterError: bad options (always raised).
+        OptimalControlError, DivergenceError: with ``raise_errors``.
+    """
+    require(world in WORLD_NAMES, "world", world, f"must be one of {list(WORLD_NAMES)}")
+    require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
+    g = NmpcGains.from_mapping(gains)
+    setup = setup or Setup()
+    try:
+        if world == "ideal":
+            eps = IDEAL_EPS_V if eps_v is None else eps_v
+            s2 = replace(setup, traction=replace(setup.traction, eps_v=eps))
+            tr = run_ideal(start, s2, g, rate_hz=rate_hz, t_final=t_final, solver=solver,
+                           qpsol=qpsol)
+        else:
+            from slipwmr.world.run import RobotRegulation
+
+            tr = run_robot(start, g, rate_hz=rate_hz, t_final=t_final, solver=solver,
+                           qpsol=qpsol, world=robot_world,
+                           robot_cfg=RobotRegulation(robot=setup.robot))
+    except (OptimalControlError, DivergenceError) as exc:
+        if raise_errors:
+            raise
+        return {"world": world, "success": False, "error": str(exc),
+                "error_type": type(exc).__name__, "settle_time_s": None,
+                "final_pos_err_m": None, "final_phi_err_rad": None,
+                "peak_wheel_speed_rad_s": None, "energy": None, "solve_time_p99_s": None,
+                "gains": asdict(g), "solver": solver, "start": asdict(start)}
+    m = trace_metrics(tr)
+    info = {k: v for k, v in tr.info.items() if k != "first_plan"}
+    m.update({"gains": asdict(g), "solver": solver if solver == "ipopt" else
+              f"{solver} ({qpsol})", "start": asdict(start), "world_info": info,
+              "trace": tr})
+    return m
+
+
+# --- CLI -------------------------------------------------------------------------------
+
+
+def write_trajectory(tr: Trace, path: Path, every: int = 1) -> None:
+    """The run as a CSV (``name [unit]`` header), every ``every``-th row and the last."""
+    units = {"x0": "m", "y0": "m", "phi": "rad", "eta_dot": "m/s", "v1": "m/s", "v2": "m/s",
+             "th1_dot": "rad/s", "th2_dot": "rad/s", "th1": "rad", "th2": "rad"}
+    keep = np.unique(np.r_[np.arange(0, len(tr.t), max(1, every)), len(tr.t) - 1])
+    head = ["t [s]", *(f"{k} [{units.get(k, '')}]" for k in tr.labels),
+            "wheel1 [rad/s]", "wheel2 [rad/s]", "cmd1 [rad/s]", "cmd2 [rad/s]",
+            "tau1 [N*m]", "tau2 [N*m]"]
+    with path.open("w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(head)
+        for i in keep:
+            wr.writerow([f"{tr.t[i]:.6g}", *(f"{v:.9g}" for v in tr.x[i]),
+                         *(f"{v:.9g}" for v in tr.u_wheel[i]), *(f"{v:.9g}" for v in tr.cmd[i]),
+                         *(f"{v:.9g}" for v in tr.tau[i])])
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``slipwmr nmpc``."""
+    p = subparsers.add_parser(
+        "nmpc", help="park with the NMPC (metrics.json, trajectory.csv, solves.csv)",
+        description="Nonlinear MPC (CasADi, multiple shooting on the emitted design plant) "
+                    "parking the robot at the goal, in the ideal or the robot world; "
+                    "records every sample's solve time.")
+    d = Start()
+    p.add_argument("--world", choices=WORLD_NAMES, default="ideal")
+    p.add_argument("--x0", type=float, default=d.x0)
+    p.add_argument("--y0", type=float, default=d.y0)
+    p.add_argument("--phi0", type=float, default=d.phi0)
+    p.add_argument("--t-final", type=float, default=DEFAULT_T_FINAL, help="horizon [s]")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, help="control rate [Hz]")
+    p.add_argument("--solver", choices=SOLVERS, default="ipopt",
+                   help="ipopt (full solve), sqp (sqpmethod, full solve), rti (one SQP step)")
+    p.add_argument("--qpsol", choices=("qrqp", "osqp"), default="qrqp",
+                   help="QP solver of sqp / rti")
+    p.add_argument("--horizon", type=float, default=None, help="prediction horizon [s]")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``slipwmr nmpc``: run and write the folder atomically."""
+    from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
+
+    out = Path(args.out)
+    check_output_target(out)
+    start = Start(args.x0, args.y0, args.phi0)
+    gains = {} if args.horizon is None else {"horizon_s": args.horizon}
+    NmpcGains.from_mapping(gains)
+    _check_run(args.rate, args.t_final)
+    m = nmpc_regulate(start, world=args.world, gains=gains, t_final=args.t_final,
+                      rate_hz=args.rate, solver=args.solver, qpsol=args.qpsol,
+                      raise_errors=True)
+    tr: Trace = m.pop("trace")
+    with atomic_output_dir(out) as tmp:
+        (Path(tmp) / "metrics.json").write_text(dumps_json(m))
+        write_trajectory(tr, Path(tmp) / "trajectory.csv",
+                         every=10 if args.world == "robot" else 1)
+        with (Path(tmp) / "solves.csv").open("w", newline="") as fh:
+            wr = csv.writer(fh)
+            wr.writerow(["t [s]", "solve_time [s]", "iterations [1]", "status"])
+            for s in tr.samples:
+                wr.writerow([f"{s['t']:.6g}", f"{s['solve_time_s']:.6g}", s["iterations"],
+                             s["status"]])
+    st = m["solve_time_s"]
+    print(f"nmpc ({m['solver']}, {args.world} world, {args.rate:g} Hz): settle "
+          f"{m['settle_time_s']} s, final {m['final_pos_err_m']:.3g} m / "
+          f"{m['final_phi_err_rad']:.3g} rad, solve time median {st['median'] * 1e3:.1f} ms, "
+          f"p99 {st['p99'] * 1e3:.1f} ms, max {st['max'] * 1e3:.1f} ms "
+          f"(period {1e3 / args.rate:.0f} ms); {m['fallbacks']} fallbacks -> {out}")
+    return 0
