@@ -261,7 +261,8 @@ class Nmpc:
 
     def initialise(self, x_meas: NDArray[np.float64]) -> dict[str, Any]:
         """The first plan, before the run starts (the robot at rest): IPOPT from a
-        pure-rolling guess with up to 3,000 iterations, whatever the per-sample solver.
+        pure-rolling guess, up to ``init_max_iter`` (3,000) iterations, whatever the
+        per-sample solver (its time is recorded apart, in ``init_record``).
 
         Returns:
             Its record (status, iterations, wall time), also kept in ``init_record``.
@@ -308,8 +309,6 @@ class Nmpc:
         Raises:
             OptimalControlError: the first solve failed, or ``n - 1`` in a row did.
         """
-        import casadi as ca
-
         x = np.asarray(x_meas, float).ravel().copy()
         x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
         if self.w0 is None:
@@ -394,7 +393,8 @@ class Nmpc:
 
 def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = None, *,
           solver: str = "ipopt", delay: int = 0, w_max: float = 60.0,
-          du_max: float = math.inf, qpsol: str = "qrqp") -> Nmpc:
+          du_max: float = math.inf, qpsol: str = "qrqp", max_iter: int | None = None,
+          init_max_iter: int = 3000) -> Nmpc:
     """Build the NMPC's NLP on ``model_design_rhs`` and its solver.
 
     Args:
@@ -405,6 +405,9 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
         delay: 0 or 1 sample of computation delay.
         w_max: wheel-speed bound [rad/s].
         du_max: bound on the command step per sample [rad/s].
+        qpsol: the QP solver of ``sqp`` / ``rti`` (``qrqp`` or ``osqp``).
+        max_iter: iteration limit per sample (default 100 IPOPT, 30 SQP; RTI: 1).
+        init_max_iter: IPOPT's iteration limit for the first plan.
 
     Raises:
         InvalidParameterError: a bad solver name, period or delay.
@@ -418,6 +421,7 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
     require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
     require(math.isfinite(ts) and 1e-3 <= ts <= 1.0, "ts", ts, "must lie in [1 ms, 1 s]")
     require(delay in (0, 1), "delay", delay, "must be 0 or 1")
+    require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
     require(math.isfinite(w_max) and w_max > 0, "w_max", w_max, "must be > 0")
     n = max(2, round(gains.horizon_s / ts))
     require(n <= 200, "nmpc.horizon_s", gains.horizon_s,
@@ -501,9 +505,9 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
     cost += q.w_terminal * ca.sum1(s_t)
     wv = ca.vertcat(*w_parts)
     nlp = {"x": wv, "f": cost, "g": ca.vertcat(*g), "p": par}
-    init = ca.nlpsol("nmpc_init", "ipopt", nlp, _ipopt_opts(3000))
+    init = ca.nlpsol("nmpc_init", "ipopt", nlp, _ipopt_opts(init_max_iter))
     if solver == "ipopt":
-        nlpsolver = ca.nlpsol("nmpc", "ipopt", nlp, _ipopt_opts(100, warm=True))
+        nlpsolver = ca.nlpsol("nmpc", "ipopt", nlp, _ipopt_opts(max_iter or 100, warm=True))
     else:
         # Gauss-Newton: the cost is quadratic (plus the linear slack term), so its exact
         # Hessian is constant; the constraints' curvature is left out, so every QP is
@@ -513,7 +517,7 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
         hfun = ca.Function("nmpc_gn_hess", [wv, par, lam_f, lam_g], [lam_f * hess],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         nlpsolver = ca.nlpsol("nmpc", "sqpmethod", nlp,
-                              {**_sqp_opts(solver, qpsol), "hess_lag": hfun})
+                              {**_sqp_opts(solver, qpsol, max_iter), "hess_lag": hfun})
     return Nmpc(solver, ts, n, delay, np.asarray(p_model, float), w_max, du_max, gains,
                 nlpsolver, off, np.array(idx_x), np.array(idx_u), np.array(idx_k),
                 np.array(lbw), np.array(ubw), np.array(lbg), np.array(ubg), init_solver=init,
@@ -533,7 +537,7 @@ def _ipopt_opts(max_iter: int, warm: bool = False) -> dict[str, Any]:
     return opts
 
 
-def _sqp_opts(solver: str, qpsol: str) -> dict[str, Any]:
+def _sqp_opts(solver: str, qpsol: str, max_iter: int | None = None) -> dict[str, Any]:
     qp_opts: dict[str, Any] = ({"print_iter": False, "print_header": False,
                                 "print_info": False, "error_on_fail": False}
                                if qpsol == "qrqp" else
@@ -543,7 +547,7 @@ def _sqp_opts(solver: str, qpsol: str) -> dict[str, Any]:
                                 "osqp.polish": True})
     return {"qpsol": qpsol, "print_time": False, "print_header": False,
             "print_iteration": False, "print_status": False, "error_on_fail": False,
-            "qpsol_options": qp_opts, "max_iter": 1 if solver == "rti" else 30,
+            "qpsol_options": qp_opts, "max_iter": 1 if solver == "rti" else (max_iter or 30),
             "tol_pr": 1e-6, "tol_du": 1e-6,
             **({"max_iter_ls": 0} if solver == "rti" else {})}
 

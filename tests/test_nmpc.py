@@ -1,0 +1,166 @@
+"""Issue 16, deliverable 2: the NMPC (slipwmr.nmpc)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from slipwmr import generated as gen
+from slipwmr import nmpc
+from slipwmr.errors import InvalidParameterError, OptimalControlError
+from slipwmr.params import Start
+
+
+def _robot_model() -> np.ndarray:
+    """The robot world's controller model (design plant) as ``model_design_rhs``'s p."""
+    from slipwmr.params import vector
+    from slipwmr.world import scenarios as sc
+    from slipwmr.world.params import World
+    from slipwmr.world.run import RobotRegulation
+
+    cfg = RobotRegulation().resolved()
+    model = sc.controller_model(World(), cfg.robot, cfg.tyre.p_full(cfg.robot), cfg.tyre.eps_v)
+    return vector(gen.describe("model_design_rhs").input("p").labels, extra=model)
+
+
+def _replay_open_loop(p: np.ndarray, ts: float, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The plan's inputs replayed from ``x0`` alone by CVODES on the emitted plant."""
+    import casadi as ca
+
+    rhs = gen.load("model_design_rhs")
+    xs, us = ca.SX.sym("x", 6), ca.SX.sym("u", 2)
+    integ = ca.integrator("replay", "cvodes", {"x": xs, "p": us, "ode": rhs(xs, us, p)},
+                          0.0, ts, {"abstol": 1e-10, "reltol": 1e-10})
+    out = [np.asarray(x0, float)]
+    for uk in u:
+        out.append(np.asarray(integ(x0=out[-1], p=uk)["xf"]).ravel())
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def ideal() -> dict[str, Any]:
+    return nmpc.nmpc_regulate(Start(), world="ideal", t_final=8.0, rate_hz=10.0)
+
+
+def test_ideal_world_reaches_the_goal_and_records_solve_times(ideal: dict[str, Any]) -> None:
+    m = ideal
+    assert m["success"], m.get("error")
+    assert m["final_pos_err_m"] <= 0.01 and m["final_phi_err_rad"] <= 0.01
+    assert m["max_pos_err_after_settle_m"] <= 0.01
+    assert m["settle_time_s"] is not None and m["settle_time_s"] <= 8.0 - nmpc.HOLD_S
+    st = m["solve_time_s"]
+    assert st["n"] == m["samples"] == 80
+    assert 0 < st["median"] <= st["p99"] <= st["max"]
+    assert m["solve_time_p99_s"] == st["p99"]
+    assert sum(m["status_counts"].values()) == m["samples"]
+    assert m["fallbacks"] == 0
+    assert m["peak_wheel_speed_rad_s"] <= m["world_info"]["w_max_rad_s"] + 1e-9
+    assert m["energy"] > 0
+
+
+def test_grid_is_two_gains_by_three_values_of_the_dataclass() -> None:
+    assert len(nmpc.NMPC_GRID) == 2
+    assert all(len(v) == 3 for v in nmpc.NMPC_GRID.values())
+    for name, values in nmpc.NMPC_GRID.items():
+        for v in values:
+            assert getattr(nmpc.NmpcGains.from_mapping({name: v}), name) == v
+    with pytest.raises(InvalidParameterError, match="unknown NMPC gain"):
+        nmpc.NmpcGains.from_mapping({"q_nope": 1.0})
+    with pytest.raises(InvalidParameterError, match="nmpc.horizon_s"):
+        nmpc.NmpcGains(horizon_s=-1.0)
+
+
+def test_first_plan_agrees_with_a_replay_of_the_emitted_plant() -> None:
+    """The discretisation (one Radau IIA step per 100 ms interval) against CVODES from the
+    start alone: the predicted trajectory is the plant's, to millimetres."""
+    p = _robot_model()
+    ctl = nmpc.build(p, 0.1, delay=1, w_max=60.0, du_max=3.1)
+    x0 = Start().state()
+    ctl.initialise(x0)
+    assert ctl.w0 is not None
+    x_plan, u_plan = ctl.w0[ctl.idx_x], ctl.w0[ctl.idx_u]
+    rep = _replay_open_loop(p, 0.1, x0, u_plan)
+    err = np.abs(rep - x_plan)
+    pos = np.hypot(err[:, 0], err[:, 1])
+    # measured: 4.6 mm in position over the 2 s plan (0.2 % of the 2.2 m travelled),
+    # 0.009 rad in heading, 0.03 m/s in the wheel-centre speeds
+    assert pos.max() < 0.01
+    assert err[:, 2].max() < 0.02
+    assert err[:, 4:6].max() < 0.05
+    # and the plan ends where it is meant to: in the terminal box, at rest
+    assert abs(x_plan[-1, 0]) <= ctl.gains.tol_pos + 1e-6
+    assert abs(x_plan[-1, 2]) <= ctl.gains.tol_phi + 1e-6
+
+
+def test_failed_solves_fall_back_to_the_shifted_plan_and_are_counted() -> None:
+    p = _robot_model()
+    ctl = nmpc.build(p, 0.1, delay=0, w_max=60.0, max_iter=1)
+    x0 = Start().state()
+    ctl.initialise(x0)
+    assert ctl.plan_u is not None
+    plan = ctl.plan_u.copy()
+    away = x0 + np.array([0.05, -0.05, 0.1, 0.0, 0.0, 0.0])  # one iteration cannot do it
+    r = ctl.step(away)
+    assert not r.ok and r.status.startswith("fallback: ")
+    np.testing.assert_allclose(r.u, plan[1])  # the previous plan's next input
+    with pytest.raises(OptimalControlError, match="in a row"):
+        for _ in range(ctl.n):
+            ctl.step(away)
+
+
+def test_failed_first_solve_is_a_typed_error() -> None:
+    ctl = nmpc.build(_robot_model(), 0.1, delay=0, w_max=60.0, init_max_iter=1)
+    with pytest.raises(OptimalControlError) as exc:
+        ctl.step(Start().state())
+    assert exc.value.status == "Maximum_Iterations_Exceeded"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--rate", "-1"], "rate_hz"),
+    (["--t-final", "1.05"], "multiple of the control period"),
+    (["--world", "robot", "--rate", "7"], "control.rate_hz"),
+    (["--horizon", "0"], "nmpc.horizon_s"),
+    (["--solver", "newton"], "invalid choice"),
+    (["--world", "moon"], "invalid choice"),
+])
+def test_bad_options_exit_2_and_write_nothing(tmp_path: Path, capsys: Any, argv: list[str],
+                                              message: str) -> None:
+    from slipwmr.cli import main
+
+    out = tmp_path / "o"
+    try:
+        code = main(["nmpc", *argv, "--out", str(out)])
+    except SystemExit as exc:  # argparse's own refusals
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_robot_world_reaches_the_goal_in_real_time(tmp_path: Path) -> None:
+    """The bar: from the Sec. 4.1 start in the robot world, within 1 cm / 0.01 rad and
+    staying; p99 of the solve time below the 100 ms control period."""
+    from slipwmr.cli import main
+
+    out = tmp_path / "robot"
+    assert main(["nmpc", "--world", "robot", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["success"] and m["world"] == "robot"
+    assert m["final_pos_err_m"] <= 0.01 and m["final_phi_err_rad"] <= 0.01
+    assert m["max_pos_err_after_settle_m"] <= 0.01
+    assert m["max_phi_err_after_settle_rad"] <= 0.01
+    assert m["solve_time_p99_s"] < m["control_period_s"] and m["real_time"]
+    assert m["world_info"]["delay_samples"] == 1
+    assert m["peak_wheel_speed_rad_s"] <= 60.0 * 1.05  # the servo's speed limit
+    head = (out / "trajectory.csv").read_text().splitlines()[0]
+    assert head.startswith("t [s],x0 [m],y0 [m],phi [rad]")
+    rows = (out / "solves.csv").read_text().splitlines()
+    assert len(rows) == m["samples"] + 1
+    assert math.isclose(m["t_final_s"], 12.0)
