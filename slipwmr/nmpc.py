@@ -345,6 +345,8 @@ class Nmpc:
         if self.solver_name == "rti":  # one SQP step by design: accept unless the QP failed
             ok = status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded") and bool(
                 np.all(np.isfinite(wv)))
+            if status == "Maximum_Iterations_Exceeded":  # sqpmethod's word for "one step"
+                status = "RTI_step"
         elif self.solver_name == "ipopt":
             from slipwmr.optimal import SUCCESS
 
@@ -537,18 +539,29 @@ def _ipopt_opts(max_iter: int, warm: bool = False) -> dict[str, Any]:
     return opts
 
 
+#: OSQP's settings in ``sqp`` / ``rti``. The QPs are ill-conditioned (the stiff slip
+#: rows); measured in the robot world (Sec. 4.1 start, 10 Hz, RTI): at 1e-6 with polish
+#: OSQP ran into its 4,000-iteration default every sample (median 143 ms); capped at
+#: 200 iterations (10 ms) the robot did not settle (0.024 rad at 8 s); at 1,000 it
+#: settles (3.70 s) at 25 ms median
+OSQP_OPTIONS: dict[str, Any] = {"osqp.eps_abs": 1e-4, "osqp.eps_rel": 1e-4,
+                                "osqp.polish": False, "osqp.max_iter": 1000}
+#: ``sqpmethod``'s primal and dual tolerances (IPOPT's ``tol`` is 1e-4 too)
+SQP_TOL = 1e-4
+
+
 def _sqp_opts(solver: str, qpsol: str, max_iter: int | None = None) -> dict[str, Any]:
     qp_opts: dict[str, Any] = ({"print_iter": False, "print_header": False,
                                 "print_info": False, "error_on_fail": False}
                                if qpsol == "qrqp" else
                                {"osqp.verbose": False, "error_on_fail": False,
                                 "warm_start_primal": True, "warm_start_dual": True,
-                                "osqp.eps_abs": 1e-6, "osqp.eps_rel": 1e-6,
-                                "osqp.polish": True})
+                                **OSQP_OPTIONS})
+    tol = SQP_TOL
     return {"qpsol": qpsol, "print_time": False, "print_header": False,
             "print_iteration": False, "print_status": False, "error_on_fail": False,
             "qpsol_options": qp_opts, "max_iter": 1 if solver == "rti" else (max_iter or 30),
-            "tol_pr": 1e-6, "tol_du": 1e-6,
+            "tol_pr": tol, "tol_du": tol,
             **({"max_iter_ls": 0} if solver == "rti" else {})}
 
 

@@ -87,14 +87,16 @@ def test_first_plan_agrees_with_a_replay_of_the_emitted_plant() -> None:
     rep = _replay_open_loop(p, 0.1, x0, u_plan)
     err = np.abs(rep - x_plan)
     pos = np.hypot(err[:, 0], err[:, 1])
-    # measured: 4.6 mm in position over the 2 s plan (0.2 % of the 2.2 m travelled),
-    # 0.009 rad in heading, 0.03 m/s in the wheel-centre speeds
-    assert pos.max() < 0.01
-    assert err[:, 2].max() < 0.02
-    assert err[:, 4:6].max() < 0.05
-    # and the plan ends where it is meant to: in the terminal box, at rest
-    assert abs(x_plan[-1, 0]) <= ctl.gains.tol_pos + 1e-6
-    assert abs(x_plan[-1, 2]) <= ctl.gains.tol_phi + 1e-6
+    print(f"replay: position {pos.max():.3g} m, heading {err[:, 2].max():.3g} rad, "
+          f"eta_dot {err[:, 3].max():.3g}, v {err[:, 4:6].max():.3g} m/s")
+    # measured: 3.0 mm in position over the 2 s plan (0.14 % of the 2.2 m travelled),
+    # 0.0018 rad in heading, 0.020 m/s in the wheel-centre speeds
+    assert pos.max() < 0.006
+    assert err[:, 2].max() < 0.005
+    assert err[:, 4:6].max() < 0.04
+    # the 2 s plan cannot reach the goal under the acceleration bound (the terminal
+    # penalty is soft): it gets within a tenth of the start's distance
+    assert math.hypot(*x_plan[-1, :2]) < 0.1 * math.hypot(*x0[:2])
 
 
 def test_failed_solves_fall_back_to_the_shifted_plan_and_are_counted() -> None:
@@ -143,10 +145,10 @@ def test_bad_options_exit_2_and_write_nothing(tmp_path: Path, capsys: Any, argv:
     assert not out.exists()
 
 
-@pytest.mark.slow
 def test_robot_world_reaches_the_goal_in_real_time(tmp_path: Path) -> None:
     """The bar: from the Sec. 4.1 start in the robot world, within 1 cm / 0.01 rad and
-    staying; p99 of the solve time below the 100 ms control period."""
+    staying; p99 of the solve time below the 100 ms control period (5.6 s with an empty
+    compile cache, measured)."""
     from slipwmr.cli import main
 
     out = tmp_path / "robot"
