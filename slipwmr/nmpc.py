@@ -38,13 +38,16 @@ of the control period ``Ts`` (horizon ``T_h = N Ts``), piecewise-constant wheel 
   last state held), multipliers shifted too.
 
 **Solvers** (``solver=``): ``"ipopt"`` (interior point, a full solve per sample, warm
-started), ``"sqp"`` (CasADi ``sqpmethod`` with the QP solver ``qrqp``, a full solve), and
-``"rti"`` (the real-time iteration: one ``sqpmethod`` step, one QP, per sample from the
-shifted guess). Every sample's wall time of the solver call is recorded. A step whose
-solve fails (IPOPT or SQP not converged, or the RTI's QP failing) is not silent: the
-controller applies the **shifted previous plan** (its next input) and counts the sample
-in ``status_counts`` / ``fallbacks``; after ``N - 1`` failures in a row, or a failed
-first solve, :class:`slipwmr.errors.OptimalControlError`.
+started; the default, measured fastest: see the README's "NMPC" section), ``"sqp"``
+(CasADi ``sqpmethod``, Gauss-Newton Hessian: the cost's own, constant; QP solver ``qrqp``
+or ``osqp``; a full solve, at most 30 iterations) and ``"rti"`` (the real-time iteration:
+one ``sqpmethod`` step, one QP, per sample from the shifted guess, no line search). The
+first plan is always a full IPOPT solve before ``t = 0`` (:meth:`Nmpc.initialise`). Every
+sample's wall time of the solver call is recorded. A step whose solve fails (IPOPT or
+SQP not converged, or the RTI's QP failing) is not silent: the controller applies the
+**shifted previous plan** (its next input) and counts the sample in ``status_counts`` /
+``fallbacks``; after ``N - 1`` failures in a row, or a failed first plan,
+:class:`slipwmr.errors.OptimalControlError`.
 
 **Worlds**: ``"ideal"``: the design plant itself (Sec. 4.1 parameters), state feedback,
 integrated with RK4 (:class:`slipwmr.stepper.Stepper`, step below the stiff limit), no
