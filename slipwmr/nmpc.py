@@ -703,8 +703,13 @@ def robot_world_loop(start: Start, rate_hz: float, world: Any = None,
     """The robot world's blocks around the NMPC's hold block, wired by ``assemble``.
 
     Plant ``full_plant``, ``robot_sensors``, ``pass_through_estimator``,
-    ``wheel_speed_servo`` (the NMPC commands wheel speeds), RK4 sub-steps from the
+    ``wheel_speed_servo`` (the NMPC commands wheel speeds, whatever ``actuators.drive``
+    says: that key chooses the sigma-process law's drive), RK4 sub-steps from the
     world's stiff-rate rule (:func:`slipwmr.world.scenarios.substeps_for`).
+
+    Raises:
+        InvalidParameterError: ``control.mode = "continuous"``, a rate that does not
+            divide the servo rate, an unstable servo.
 
     Returns:
         The :class:`slipwmr.world.blocks.WorldLoop` and a description (controller model,
@@ -717,6 +722,8 @@ def robot_world_loop(start: Start, rate_hz: float, world: Any = None,
 
     cfg = (robot_cfg or RobotRegulation()).resolved()
     w = world or cfg.world
+    require(w.control.mode == "sampled", "control.mode", w.control.mode,
+            "the NMPC runs sampled only (its solver cannot sit inside the RK4 stages)")
     w = replace(w, control=replace(w.control, rate_hz=rate_hz))
     n_c, n_m = w.check(cfg.robot, rate_hz)
     p_full = cfg.tyre.p_full(cfg.robot)
