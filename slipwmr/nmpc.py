@@ -909,7 +909,7 @@ def nmpc_regulate(start: Start, setup: Setup | None = None, *, world: str = "ide
                   gains: Mapping[str, float] | None = None, t_final: float = DEFAULT_T_FINAL,
                   rate_hz: float = 10.0, solver: str = "ipopt", qpsol: str = "qrqp",
                   eps_v: float | None = None, robot_world: Any = None,
-                  raise_errors: bool = False) -> dict[str, Any]:
+                  raise_errors: bool = False, keep_trace: bool = False) -> dict[str, Any]:
     """Park with the NMPC from ``start``; the comparison's entry point.
 
     Args:
@@ -927,10 +927,12 @@ def nmpc_regulate(start: Start, setup: Setup | None = None, *, world: str = "ide
             its own (measured at 1e-3 m/s: IPOPT hits its iteration limit within 2 s).
         robot_world: robot world only: a :class:`slipwmr.world.params.World`.
         raise_errors: raise a failed solve / divergence instead of returning it.
+        keep_trace: add the run itself (:class:`Trace`, not JSON) as ``"trace"``.
 
     Returns:
-        :func:`trace_metrics` plus ``gains``, ``solver``, ``start``, ``world_info``; on a
-        failure (unless ``raise_errors``) ``success = False`` and ``error``.
+        :func:`trace_metrics` plus ``gains``, ``solver``, ``start``, ``world_info`` (all
+        JSON-ready); on a failure (unless ``raise_errors``) ``success = False`` and
+        ``error``.
 
     Raises:
         InvalidParameterError: bad options (always raised).
@@ -963,8 +965,9 @@ def nmpc_regulate(start: Start, setup: Setup | None = None, *, world: str = "ide
     m = trace_metrics(tr)
     info = {k: v for k, v in tr.info.items() if k != "first_plan"}
     m.update({"gains": asdict(g), "solver": solver if solver == "ipopt" else
-              f"{solver} ({qpsol})", "start": asdict(start), "world_info": info,
-              "trace": tr})
+              f"{solver} ({qpsol})", "start": asdict(start), "world_info": info})
+    if keep_trace:
+        m["trace"] = tr
     return m
 
 
@@ -1023,7 +1026,7 @@ def run(args: argparse.Namespace) -> int:
     _check_run(args.rate, args.t_final)
     m = nmpc_regulate(start, world=args.world, gains=gains, t_final=args.t_final,
                       rate_hz=args.rate, solver=args.solver, qpsol=args.qpsol,
-                      raise_errors=True)
+                      raise_errors=True, keep_trace=True)
     tr: Trace = m.pop("trace")
     with atomic_output_dir(out) as tmp:
         (Path(tmp) / "metrics.json").write_text(dumps_json(m))

@@ -61,6 +61,10 @@ def test_ideal_world_reaches_the_goal_and_records_solve_times(ideal: dict[str, A
     assert m["fallbacks"] == 0
     assert m["peak_wheel_speed_rad_s"] <= m["world_info"]["w_max_rad_s"] + 1e-9
     assert m["energy"] > 0
+    # the comparison's contract: these keys, and JSON-ready
+    assert {"success", "settle_time_s", "final_pos_err_m", "final_phi_err_rad",
+            "peak_wheel_speed_rad_s", "energy", "solve_time_p99_s"} <= set(m)
+    json.loads(json.dumps(m))
 
 
 def test_grid_is_two_gains_by_three_values_of_the_dataclass() -> None:
