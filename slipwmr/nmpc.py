@@ -543,10 +543,10 @@ def _ipopt_opts(max_iter: int, warm: bool = False) -> dict[str, Any]:
 
 
 #: OSQP's settings in ``sqp`` / ``rti``. The QPs are ill-conditioned (the stiff slip
-#: rows); measured in the robot world (Sec. 4.1 start, 10 Hz, RTI): at 1e-6 with polish
-#: OSQP ran into its 4,000-iteration default every sample (median 143 ms); capped at
-#: 200 iterations (10 ms) the robot did not settle (0.024 rad at 8 s); at 1,000 it
-#: settles (3.70 s) at 25 ms median
+#: rows); measured in the robot world (Sec. 4.1 start, 10 Hz, RTI): its time follows the
+#: iteration cap (1e-6 with polish, OSQP's default cap 4,000: median 143 ms; cap 200:
+#: 10 ms, but the robot did not settle, 0.024 rad at 8 s; cap 1,000: settles, 3.70 s,
+#: at 25 ms median)
 OSQP_OPTIONS: dict[str, Any] = {"osqp.eps_abs": 1e-4, "osqp.eps_rel": 1e-4,
                                 "osqp.polish": False, "osqp.max_iter": 1000}
 #: ``sqpmethod``'s primal and dual tolerances (IPOPT's ``tol`` is 1e-4 too)
