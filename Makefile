@@ -40,6 +40,7 @@ check: $(VENV)/.installed-test
 
 bench: $(VENV)/.installed-test
 	$(PYTHON) -m benchmarks.bench --json results/bench.json
+	$(PYTHON) -m benchmarks.nmpc --json results/bench_nmpc.json
 
 # the Sec. 4.2 turning loop in C on the generated step API (no Python): examples/c
 c-loop:
