@@ -8,8 +8,12 @@ Nothing here is in the paper (its laws assume ``v1, v2, eta'`` and the slip meas
   nominal friction ``mu_n``) and augmented by ``mu_e`` and the gyro bias ``b_g``, both
   random walks (zero drift; their process noise is the tuning's ``q``).
 * :func:`h_encoder`, :func:`h_gyro`, :func:`h_accel`, :func:`h_pose`: measurement models.
-  Encoders: the wheel speeds (the sensor differences quantised angles; the quantisation
-  enters the tuning as noise, ``2 (2 pi / cpr)^2 / 12 / Ts^2``). Gyro: ``phi' + b_g``.
+  Encoders: the wheel ANGLES (the count; its quantisation enters the tuning as white noise
+  of variance ``(2 pi / cpr)^2 / 12``). Measuring the angle rather than the differenced speed
+  is exact: the differenced speed is the MEAN spin rate over the last tick, which lags the
+  end-of-tick rate by half a tick and, on the stiff tyre, misses the fast slip transient
+  after each torque step (measured in turning: 0.04 rad/s rms against 2.4e-3 of
+  quantisation). Gyro: ``phi' + b_g``.
   Accelerometer: the specific force at ``(mx, my)`` from F's derived kinematics
   (:func:`derive.robot.imu`, bias-free, noise-free). Pose source: ``x0, y0, phi``.
 * :func:`emit_composed`: the filter itself, built in CasADi from the emitted functions by
@@ -38,10 +42,11 @@ mu_e = _sym("mu_e", "1", r"\hat\mu", "(ours) friction coefficient as an estimate
 mu_n = _sym("mu_n", "1", r"\mu_n", "(ours) friction coefficient the tyre's K1x, K1y are given at",
             positive=True)
 
-#: EKF state: the full plant state, then the friction and the gyro bias.
-X_EKF: tuple[sp.Symbol, ...] = (*S.X_FULL, mu_e, robot.b_g)
-#: EKF model parameters: the full plant's, the nominal friction and the IMU position.
-P_EKF: tuple[sp.Symbol, ...] = (*S.P_FULL, mu_n, robot.mx, robot.my)
+#: EKF state: the full plant state, the wheel angles, then the friction and the gyro bias.
+X_EKF: tuple[sp.Symbol, ...] = (*S.X_FULL, robot.th1, robot.th2, mu_e, robot.b_g)
+#: EKF model parameters: the full plant's, the nominal friction, the IMU position and the
+#: encoders' counts per revolution.
+P_EKF: tuple[sp.Symbol, ...] = (*S.P_FULL, mu_n, robot.mx, robot.my, robot.cpr)
 U_EKF: tuple[sp.Symbol, ...] = (S.tau1, S.tau2)
 NX = len(X_EKF)
 
@@ -53,18 +58,23 @@ def _friction_scaled(e: sp.Expr | sp.Matrix) -> Any:
 
 @cache
 def process_rhs() -> sp.Matrix:
-    """Eqs. 1b, 2, 6, 10, 11 (ours, augmented): ``d/dt [x_full, mu_e, b_g]``.
+    """Eqs. 1b, 2, 6, 10, 11 (ours, augmented): ``d/dt [x_full, th1, th2, mu_e, b_g]``.
 
-    The full plant with ``K1x, K1y`` scaled by ``mu_e / mu_n``; ``mu_e`` and ``b_g`` are
-    random walks, so their drift is zero.
+    The full plant with ``K1x, K1y`` scaled by ``mu_e / mu_n``; the wheel angles integrate
+    the spin rates; ``mu_e`` and ``b_g`` are random walks, so their drift is zero.
     """
     f = _friction_scaled(model.full_plant_rhs())
-    return sp.Matrix([*f, 0, 0])
+    return sp.Matrix([*f, S.th1_dot, S.th2_dot, 0, 0])
 
 
 def h_encoder() -> sp.Matrix:
-    """Encoders (ours): the wheel spin rates ``[th1_dot, th2_dot]``."""
-    return sp.Matrix([S.th1_dot, S.th2_dot])
+    """Encoders (ours): the count (times ``2 pi / cpr``) of the wheel angles ``[th1, th2]``.
+
+    The register floors the angle (:func:`derive.robot.encoder`), so the reading is the
+    angle less half a count on average: ``th - pi / cpr``; the rest, uniform over a count,
+    is the quantisation noise of the tuning.
+    """
+    return sp.Matrix([robot.th1 - sp.pi / robot.cpr, robot.th2 - sp.pi / robot.cpr])
 
 
 def h_gyro() -> sp.Matrix:
@@ -91,7 +101,7 @@ def h_pose() -> sp.Matrix:
 
 #: sensor name -> (measurement model, labels, units, uses the torques)
 SENSORS: dict[str, tuple[Callable[[], sp.Matrix], tuple[str, ...], tuple[str, ...]]] = {
-    "encoder": (h_encoder, ("w1", "w2"), ("rad/s", "rad/s")),
+    "encoder": (h_encoder, ("q1", "q2"), ("rad", "rad")),
     "gyro": (h_gyro, ("gyro",), ("rad/s",)),
     "accel": (h_accel, ("acc_x", "acc_y"), ("m/s^2", "m/s^2")),
     "pose": (h_pose, ("x0_m", "y0_m", "phi_m"), ("m", "m", "rad")),
@@ -166,6 +176,40 @@ def build_predict(funcs: dict[str, Any]) -> ca.Function:
                        ["x", "P", "tau", "q", "p", "dt"], ["x_pred", "P_pred"])
 
 
+def build_step_state(funcs: dict[str, Any]) -> ca.Function:
+    """One RK4 step of the state only (ours): ``x+ = RK4(x, tau, dt)`` of the process model.
+
+    The stiff regulation tyre needs many RK4 steps per tick for stability; the prediction
+    then moves the state by these and the covariance once per tick
+    (:func:`build_predict_implicit`).
+    """
+    f = funcs["estimation_process"]
+    x, u = ca.SX.sym("x", NX), ca.SX.sym("tau", 2)
+    p, dt = ca.SX.sym("p", len(P_EKF)), ca.SX.sym("dt")
+    return ca.Function("estimation_step_state", [x, u, p, dt], [_rk4(f, x, u, p, dt)],
+                       ["x", "tau", "p", "dt"], ["x_pred"])
+
+
+def build_predict_implicit(funcs: dict[str, Any]) -> ca.Function:
+    """Covariance over one tick by the linearly implicit (backward Euler) transition (ours).
+
+    ``A = d f / d x`` at ``x`` (``ca.jacobian`` of the emitted process model),
+    ``M = (I - dt A)^-1`` (L-stable: a slip mode far faster than ``1/dt`` maps to its
+    quasi-steady response ``-A^-1 b`` instead of blowing up), ``P+ = M P M' + diag(q) dt``,
+    symmetrised.
+    """
+    f = funcs["estimation_process"]
+    x, P, u = ca.SX.sym("x", NX), ca.SX.sym("P", NX * NX), ca.SX.sym("tau", 2)
+    q, p, dt = ca.SX.sym("q", NX), ca.SX.sym("p", len(P_EKF)), ca.SX.sym("dt")
+    A = ca.jacobian(f(x, u, p), x)
+    M = ca.solve(ca.SX.eye(NX) - dt * A, ca.SX.eye(NX))
+    Pm = ca.reshape(P, NX, NX)
+    Pn = M @ Pm @ M.T + ca.diag(q) * dt
+    Pn = (Pn + Pn.T) / 2
+    return ca.Function("estimation_predict_implicit", [x, P, u, q, p, dt], [ca.vec(Pn)],
+                       ["x", "P", "tau", "q", "p", "dt"], ["P_pred"])
+
+
 def build_update(sensor: str) -> Callable[[dict[str, Any]], ca.Function]:
     """EKF update for ``sensor`` (ours): Joseph form, innovation and NIS.
 
@@ -213,7 +257,21 @@ def emit_composed() -> list[ComposedSpec]:
          ("q", tuple(f"q_{lab}" for lab in xs), q_units), ("p", ps, pu), ("dt", ("dt",), ("s",))),
         (("x_pred", xs, xu), ("P_pred", pl, pun)), ("estimation_process",),
         ("1b", "2", "6", "10", "11"), build_predict,
-        notes="ours: RK4 step + covariance by algorithmic differentiation (ca.jacobian)")]
+        notes="ours: RK4 step + covariance by algorithmic differentiation (ca.jacobian)"),
+        ComposedSpec(
+            "estimation_step_state", build_step_state,
+            (("x", xs, xu), ("tau", *tau), ("p", ps, pu), ("dt", ("dt",), ("s",))),
+            (("x_pred", xs, xu),), ("estimation_process",), ("1b", "2", "6", "10", "11"),
+            build_step_state, notes="ours: one RK4 step of the EKF state"),
+        ComposedSpec(
+            "estimation_predict_implicit", build_predict_implicit,
+            (("x", xs, xu), ("P", pl, pun), ("tau", *tau),
+             ("q", tuple(f"q_{lab}" for lab in xs), q_units), ("p", ps, pu),
+             ("dt", ("dt",), ("s",))),
+            (("P_pred", pl, pun),), ("estimation_process",), ("1b", "2", "6", "10", "11"),
+            build_predict_implicit,
+            notes="ours: covariance by the backward-Euler transition (I - dt A)^-1, A by "
+                  "ca.jacobian")]
     for name, (_h, labels, units) in SENSORS.items():
         r_units = tuple(f"({v})^2" if v != "1" else "1" for v in units)
         out.append(ComposedSpec(

@@ -322,9 +322,9 @@ LABELS: dict[str, tuple[str, str]] = {
     "pose.y0_m": ("m", "motion-capture reading of y0 (P_o) with white noise"),
     "pose.phi_m": ("rad", "motion-capture reading of the heading phi with white noise"),
     # the estimator's measurement models (derive/estimation.py, issue 15): port y
-    "y.w1": ("rad/s", "encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)"),
-    "y.w2": ("rad/s", "encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; "
-                      "Wheel 1 is the right wheel)"),
+    "y.q1": ("rad", "encoder measurement: angle of wheel 1 (Wheel 1 is the right wheel)"),
+    "y.q2": ("rad", "encoder measurement: angle of wheel 2 (wheel 2 is the left wheel; "
+                    "Wheel 1 is the right wheel)"),
     "y.gyro": ("rad/s", "gyro measurement model: yaw rate + gyro bias"),
     "y.acc_x": ("m/s^2", "accelerometer measurement model, body x: specific force at its "
                          "mounting point"),

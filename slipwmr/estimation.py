@@ -3,13 +3,16 @@
 The filter step is emitted (``estimation_predict``, ``estimation_update_<sensor>``, built in
 derive/estimation.py by ``ca.jacobian`` of the derived models); this module only wires it
 into a :class:`slipwmr.world.blocks.Block` whose discrete state (in the loop's ``xd``) is
-``[xhat (10), P (100, column-major), mocap tick counter, NIS per sensor (4)]``, so one
+``[xhat (12), P (144, column-major), mocap tick counter, encoder count (2), NIS per sensor
+(4)]``, so one
 compiled call per horizon stays true. Each tick (the servo period ``Ts``):
 
 1. predict from the previous tick with the torques applied during it (``n_pred`` RK4
    steps of ``Ts / n_pred``: the tyre is stiff at low speed);
-2. update with the encoders' differenced wheel speeds, the gyro, optionally the
-   accelerometer, and the pose source on the ticks where a new frame arrives.
+2. update with the encoders' counts (wheel angles; the estimator re-accumulates the count
+   from the sensors' differenced speed, ``q_k = q_{k-1} + Ts w_hat_k``, exactly what the
+   encoder register holds), the gyro, optionally the accelerometer, and the pose source on
+   the ticks where a new frame arrives.
 
 The controller is fed ``xhat[:8]`` (X_FULL order, the pass-through estimator's layout).
 
@@ -33,11 +36,14 @@ from numpy.typing import NDArray
 from slipwmr import generated as gen
 from slipwmr.errors import DivergenceError, InvalidParameterError
 
-NX = 10
+NX = 12
 SENSORS: tuple[str, ...] = ("encoder", "gyro", "accel", "pose")
 STATE_LABELS: tuple[str, ...] = ("x0", "y0", "phi", "eta_dot", "v1", "v2", "th1_dot",
-                                 "th2_dot", "mu_e", "b_g")
-STATE_UNITS: tuple[str, ...] = ("m", "m", "1", "m/s", "m/s", "m/s", "1/s", "1/s", "1", "1/s")
+                                 "th2_dot", "th1", "th2", "mu_e", "b_g")
+STATE_UNITS: tuple[str, ...] = ("m", "m", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad",
+                                "rad", "1", "rad/s")
+#: index of the friction state
+I_MU = STATE_LABELS.index("mu_e")
 ESTIMATORS: tuple[str, ...] = ("ekf", "truth")
 
 
@@ -49,30 +55,66 @@ class EstimatorDivergedError(DivergenceError):
 class EstimatorTuning:
     """``[estimator]``: the EKF's noise model and prior (NaN = derived from the sensors).
 
+    The filter's process model is the robot world's plant itself (same equations, the
+    applied torques as inputs), so what it does not model is its own linearisation of the
+    stiff tyre over a tick (and, on a robot, torque ripple). That is the process noise:
+    an unmodelled motor torque of ``torque_noise`` per tick, white, acting on a rolling
+    wheel that carries half the robot (``J = I_w + m r^2 / 2``): wheel-spin density
+    ``q_wheel = (torque_noise / J)^2 Ts``, body-speed density ``q_vel = (r torque_noise /
+    J)^2 Ts`` (``eta_dot, v1, v2``); ``q_pose = q_angle = 0`` (kinematic integrals).
+    ``torque_noise = 5e-4 N m`` (6e-5 of ``tau_max``) is the one number not derived from
+    a sensor: measured, 1e-5 (a numerical floor) lets one linearisation error at a torque
+    step make the filter overconfident for seconds (NEES 1e2 - 1e5 from a prior drawn from
+    ``P0``); 1e-3 leaves turning underconfident (ANEES 8.6, 50 runs); see the README.
+
     Attributes:
         sensors: sensors the filter uses (of ``encoder, gyro, accel, pose``).
+        torque_noise: unmodelled motor torque, std per tick [N m] (drives the NaN ``q_vel,
+            q_wheel`` defaults).
         q_pose: position/heading process noise density [m^2/s, rad^2/s].
-        q_vel: body-velocity process noise density (eta_dot, v1, v2) [(m/s)^2/s].
-        q_wheel: wheel-speed process noise density [(rad/s)^2/s].
-        q_mu: friction random-walk density [1/s].
+        q_vel: body-velocity process noise density (eta_dot, v1, v2) [(m/s)^2/s]; NaN:
+            derived from ``torque_noise`` (above).
+        q_wheel: wheel-speed process noise density [(rad/s)^2/s]; NaN: derived (above).
+        q_angle: wheel-angle density [rad^2/s] (NaN: ``step^2 / 12 / Ts``, one quantisation
+            variance per tick, for a count that stands still: measured unnecessary).
+        q_mu: friction random-walk density [1/s]: the surface may change by ``sqrt(q_mu T)``
+            over ``T`` seconds (1e-4: 0.045 over 20 s); the plant's mu is constant, and this
+            is what lets mu's sigma recover after a linearisation error collapsed it.
         q_bias: gyro-bias random-walk density [(rad/s)^2/s].
-        r_encoder: wheel-speed variance [(rad/s)^2]; NaN: ``2 (2 pi/cpr)^2 / 12 / Ts^2``
-            (two quantised angles differenced).
+        r_encoder: count (angle) variance [rad^2]; NaN: ``step^2 / 12``.
         r_gyro: gyro variance; NaN: ``gyro_noise^2``.
         r_accel: accelerometer variance; NaN: ``acc_noise^2 + acc_bias^2`` (the bias is not
             a filter state; treated as noise).
-        r_pos, r_heading: pose variances; NaN: ``mocap_pos_noise^2 + step``,
+        r_pos, r_heading: pose variances; NaN: ``mocap_pos_noise^2``,
             ``mocap_heading_noise^2``.
         mu0, mu0_std: prior friction and its std (the filter does not know the plant's mu).
-        p0_pose, p0_vel, p0_wheel, p0_bias: prior stds [m or rad, m/s, rad/s, rad/s].
-        n_pred: RK4 steps per tick in the prediction (0: the loop's substeps).
+        p0_pose, p0_vel, p0_wheel, p0_angle, p0_bias: prior stds [m or rad, m/s, rad/s, rad,
+            rad/s]: a robot parked or on a tracked straight run knows its speeds to about the
+            encoders' one-count-per-tick resolution (``2 pi / cpr / Ts`` = 6e-3 rad/s, 0.6
+            mm/s at the wheel), rounded up to 1e-2 rad/s and 1e-3 m/s; its pose to the mocap
+            (1e-3); its angles to 1e-4 rad; the bias to 3 x the sensor's.
+        p0_cov: a full prior covariance (``NX x NX``, state order; replaces the prior stds),
+            checked symmetric and positive definite.
+        prior_sample: 1 (default): the filter starts from the true start state plus one
+            seeded draw from the prior covariance (the start a consistent filter assumes:
+            its prior error IS distributed as ``P0``; starting it on the truth makes the
+            NEES of every weakly observable state too small); 0: from the true start.
+        n_pred: RK4 steps per tick in the prediction; 0: derived: regulation, RK4 stable
+            (``h rate <= 2``) on the filter's model at the largest friction its prior admits,
+            ``mu0 + 2 mu0_std`` (the wheel-spin mode's rate grows with mu: a filter stepping
+            at the plant's rate is unstable once its mu exceeds the plant's by 40 %);
+            turning (at speed, the rest-stiffness rule does not apply), the loop's steps.
+            Beyond :data:`RK4_COVARIANCE_MAX_STEPS` the covariance takes the implicit
+            transition once per tick.
         nis_bound: an innovation whose NIS exceeds this stops the run (divergence).
     """
 
     sensors: tuple[str, ...] = ("encoder", "gyro", "pose")
-    q_pose: float = 1e-9
-    q_vel: float = 2e-6
-    q_wheel: float = 1.0
+    torque_noise: float = 5e-4
+    q_pose: float = 0.0
+    q_vel: float = math.nan
+    q_wheel: float = math.nan
+    q_angle: float = 0.0
     q_mu: float = 1e-4
     q_bias: float = 1e-12
     r_encoder: float = math.nan
@@ -83,46 +125,76 @@ class EstimatorTuning:
     mu0: float = 0.5
     mu0_std: float = 0.25
     p0_pose: float = 1e-3
-    p0_vel: float = 1e-2
-    p0_wheel: float = 1e-1
+    p0_vel: float = 1e-3
+    p0_wheel: float = 1e-2
+    p0_angle: float = 1e-4
     p0_bias: float = 3e-3
     n_pred: int = 0
     nis_bound: float = 1e6
+    p0_cov: tuple[tuple[float, ...], ...] | None = None
+    prior_sample: int = 1
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "p0_cov":
+                _check_cov(v)
+                continue
             if f.name == "sensors":
                 bad = [s for s in v if s not in SENSORS]
                 if bad or not v:
                     raise InvalidParameterError(f"estimator.sensors = {list(v)}: each must be "
                                                 f"one of {list(SENSORS)} (at least one)")
                 continue
-            if isinstance(v, float) and math.isnan(v) and f.name.startswith("r_"):
+            if isinstance(v, float) and math.isnan(v) and f.name.startswith(("r_", "q_")):
                 continue
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise InvalidParameterError(f"estimator.{f.name} = {v!r}: must be a finite "
                                             "number")
-            if f.name.startswith(("q_", "r_")) and v < 0:
-                raise InvalidParameterError(f"estimator.{f.name} = {v!r}: a noise must be >= 0")
+            if f.name.startswith(("q_", "r_")) or f.name == "torque_noise":
+                if v < 0:
+                    raise InvalidParameterError(f"estimator.{f.name} = {v!r}: a noise must be "
+                                                ">= 0")
             if f.name.startswith(("p0_", "mu0_std")) and v <= 0:
                 raise InvalidParameterError(f"estimator.{f.name} = {v!r}: a prior std must be "
                                             "> 0 (else the prior covariance is not positive "
                                             "definite)")
+        if self.mu0 <= 0:
+            raise InvalidParameterError(f"estimator.mu0 = {self.mu0!r}: a friction must be > 0")
+        if self.prior_sample not in (0, 1):
+            raise InvalidParameterError(f"estimator.prior_sample = {self.prior_sample!r}: 0 or 1")
         if self.n_pred < 0 or float(self.n_pred) != int(self.n_pred):
             raise InvalidParameterError(f"estimator.n_pred = {self.n_pred!r}: an integer >= 0")
         if self.nis_bound <= 0:
             raise InvalidParameterError(f"estimator.nis_bound = {self.nis_bound!r}: must be > 0")
 
-    def q(self) -> NDArray[np.float64]:
-        """Process noise spectral densities, EKF state order."""
-        return np.array([self.q_pose] * 3 + [self.q_vel] * 3 + [self.q_wheel] * 2
+    def q(self, sensors: Any = None, ts: float = 1e-3,
+          robot: Mapping[str, float] | None = None) -> NDArray[np.float64]:
+        """Process noise spectral densities, EKF state order (NaN ones derived).
+
+        ``robot``: the model's ``m, r, I_w`` by label (default the Sec. 4.1 robot).
+        """
+        from slipwmr.params import RobotParams
+        from slipwmr.world.params import Sensors
+
+        s = sensors or Sensors()
+        rb = dict(robot) if robot is not None else asdict(RobotParams())
+        step = 2 * math.pi / s.encoder_cpr
+        tq = self.torque_noise
+        J = rb["I_w"] + rb["m"] * rb["r"] ** 2 / 2  # a rolling wheel with its half robot
+        q_vel = _or(self.q_vel, (rb["r"] * tq / J) ** 2 * ts)
+        q_wheel = _or(self.q_wheel, (tq / J) ** 2 * ts)
+        q_angle = _or(self.q_angle, step**2 / 12 / ts)
+        return np.array([self.q_pose] * 3 + [q_vel] * 3 + [q_wheel] * 2 + [q_angle] * 2
                         + [self.q_mu, self.q_bias])
 
-    def p0(self) -> NDArray[np.float64]:
-        """Prior covariance (diagonal, column-major flattened); checked positive definite."""
+    def p0(self, sensors: Any = None) -> NDArray[np.float64]:
+        """Prior covariance (diagonal, column-major flattened); positive definite by the
+        rules of ``__post_init__`` (every prior std > 0)."""
+        if self.p0_cov is not None:
+            return np.array(self.p0_cov, float).ravel(order="F")
         d = np.array([self.p0_pose] * 3 + [self.p0_vel] * 3 + [self.p0_wheel] * 2
-                     + [self.mu0_std, self.p0_bias]) ** 2
+                     + [self.p0_angle] * 2 + [self.mu0_std, self.p0_bias]) ** 2
         return np.diag(d).ravel(order="F")
 
     def r(self, sensors: Any, ts: float) -> dict[str, NDArray[np.float64]]:
@@ -134,7 +206,7 @@ class EstimatorTuning:
         """
         step = 2 * math.pi / sensors.encoder_cpr
         d = {
-            "encoder": _or(self.r_encoder, 2 * step**2 / 12 / ts**2),
+            "encoder": _or(self.r_encoder, step**2 / 12),
             "gyro": _or(self.r_gyro, sensors.gyro_noise**2),
             "accel": _or(self.r_accel, sensors.acc_noise**2 + sensors.acc_bias**2),
             "pos": _or(self.r_pos, sensors.mocap_pos_noise**2),
@@ -151,6 +223,29 @@ class EstimatorTuning:
                 "pose": np.array([d["pos"], d["pos"], d["heading"]])}
 
 
+def _check_cov(v: Any) -> None:
+    """``p0_cov``: None, or a finite symmetric positive definite ``NX x NX`` matrix."""
+    if v is None:
+        return
+    try:
+        a = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"estimator.p0_cov: a {NX} x {NX} matrix of numbers"
+                                    ) from None
+    if a.shape != (NX, NX) or not np.all(np.isfinite(a)):
+        raise InvalidParameterError(f"estimator.p0_cov: must be a finite {NX} x {NX} matrix "
+                                    f"(state order {list(STATE_LABELS)}); got shape "
+                                    f"{list(a.shape)}")
+    if not np.allclose(a, a.T, rtol=1e-12, atol=0.0):
+        raise InvalidParameterError("estimator.p0_cov: the prior covariance must be symmetric")
+    try:
+        np.linalg.cholesky(a)
+    except np.linalg.LinAlgError:
+        ev = float(np.linalg.eigvalsh(a)[0])
+        raise InvalidParameterError(f"estimator.p0_cov: the prior covariance is not positive "
+                                    f"definite (smallest eigenvalue {ev:.3g})") from None
+
+
 def _or(v: float, default: float) -> float:
     return default if math.isnan(v) else float(v)
 
@@ -164,16 +259,86 @@ def tuning_from_dict(section: Mapping[str, Any] | None) -> EstimatorTuning:
     if bad:
         raise InvalidParameterError(f"[estimator]: unknown keys {bad}; known: {sorted(known)}")
     kw = dict(section)
-    if "sensors" in kw:
-        kw["sensors"] = tuple(kw["sensors"])
+    for k, v in kw.items():
+        if k == "sensors":
+            if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
+                raise InvalidParameterError(f"estimator.sensors = {v!r}: a list of sensor names "
+                                            f"({list(SENSORS)})")
+            kw[k] = tuple(v)
+        elif k == "p0_cov":
+            if not isinstance(v, (list, tuple)) or not all(isinstance(r, (list, tuple))
+                                                           for r in v):
+                raise InvalidParameterError(f"estimator.p0_cov: a {NX} x {NX} matrix (a list "
+                                            f"of {NX} rows), state order {list(STATE_LABELS)}")
+            kw[k] = tuple(tuple(r) for r in v)
+        elif isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InvalidParameterError(f"estimator.{k} = {v!r}: must be a number")
     return EstimatorTuning(**kw)
 
 
 def p_ekf(p_model: Mapping[str, float], mu_n: float, sensors: Any) -> NDArray[np.float64]:
     """The ``p`` input of the emitted filter by label (the controller's model, not the plant)."""
     info = gen.describe("estimation_process").input("p")
-    vals = {**p_model, "mu_n": mu_n, "mx": sensors.imu_x, "my": sensors.imu_y}
+    vals = {**p_model, "mu_n": mu_n, "mx": sensors.imu_x, "my": sensors.imu_y,
+            "cpr": sensors.encoder_cpr}
     return np.array([float(vals[k]) for k in info.labels])
+
+
+#: up to this many RK4 steps per tick, the covariance follows the exact Jacobian of each
+#: step (``estimation_predict``); beyond, it is propagated once per tick by the implicit
+#: transition (``estimation_predict_implicit``) while the state takes the RK4 steps
+#: (``estimation_step_state``): the cost of the Jacobian chain grows with the steps.
+RK4_COVARIANCE_MAX_STEPS = 4
+
+
+def predict_tick(x: Any, P: Any, u: Any, q: Any, p: Any, ts: float, steps: int,
+                 n_map: int = 0) -> tuple[Any, Any]:
+    """The filter's prediction over one tick of ``ts`` with ``steps`` RK4 steps.
+
+    ``n_map > 0``: the same on ``n_map`` columns at once (the trace's re-prediction).
+    """
+    if steps <= RK4_COVARIANCE_MAX_STEPS:
+        pred = gen.load("estimation_predict")
+        pred = pred.map(n_map) if n_map else pred
+        for _ in range(steps):
+            x, P = pred(x, P, u, q, p, ts / steps)
+        return x, P
+    imp, st = gen.load("estimation_predict_implicit"), gen.load("estimation_step_state")
+    if n_map:
+        imp, st = imp.map(n_map), st.map(n_map)
+    P = imp(x, P, u, q, p, ts)
+    for _ in range(steps):
+        x = st(x, u, p, ts / steps)
+    return x, P
+
+
+def settled_prior(tn: EstimatorTuning, sensors: Any, x: NDArray[np.float64],
+                  p: NDArray[np.float64], ts: float) -> NDArray[np.float64]:
+    """The prior covariance settled through one tick of the model (column-major flat).
+
+    ``P0 <- M P0 M'``, ``M = (I - Ts A)^-1`` at the start state, torque 0, no process noise
+    (the emitted ``estimation_predict_implicit``): independent wheel-speed and body-speed
+    errors would be slip errors, which the stiff tyre removes in microseconds (9 N of tyre
+    force at rest for 0.01 rad/s); the settled prior keeps the rolling direction's variance
+    and squashes the slip directions to their quasi-steady size.
+    """
+    imp = gen.load("estimation_predict_implicit")
+    P = np.asarray(imp(x, tn.p0(sensors), [0.0, 0.0], np.zeros(NX), p, ts)).ravel()
+    return P
+
+
+def prior_draw(tn: EstimatorTuning, sensors: Any,
+               P0: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """The prior mean's error for ``prior_sample = 1``: one draw from the prior covariance
+    ``P0`` (default the tuning's; column-major flat) with
+    ``numpy.random.default_rng([sensors.seed, 15])``, zero for ``mu`` and the gyro bias
+    (their prior means ``mu0`` and 0 are the user's, not draws)."""
+    rng = np.random.default_rng([int(sensors.seed), 15])
+    P = tn.p0(sensors) if P0 is None else P0
+    L = np.linalg.cholesky(np.asarray(P).reshape(NX, NX, order="F"))
+    d = L @ rng.standard_normal(NX)
+    d[I_MU:] = 0.0
+    return np.asarray(d, float)
 
 
 def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: int,
@@ -200,17 +365,17 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     upd = {s: gen.load(f"estimation_update_{s}") for s in SENSORS}
     r = tn.r(world.sensors, ts)
     y = ca.SX.sym("y", 11)
-    ne = NX + NX * NX + 1 + len(SENSORS)
+    ne = NX + NX * NX + 3 + len(SENSORS)
     xe, up = ca.SX.sym("xe", ne), ca.SX.sym("u_prev", 2)
     npe = pred.numel_in("p")
     pe = ca.SX.sym("p_est", npe + NX + 1)
     p, q, nm = pe[:npe], pe[npe:npe + NX], pe[npe + NX]
     x, P = xe[:NX], xe[NX:NX + NX * NX]
     count = xe[NX + NX * NX]
-    nis_prev = xe[NX + NX * NX + 1:]
-    for _ in range(steps):
-        x, P = pred(x, P, up, q, p, ts / steps)
-    meas = {"encoder": y[6:8], "gyro": y[8], "accel": y[9:11], "pose": y[0:3]}
+    x, P = predict_tick(x, P, up, q, p, ts, steps)
+    qacc = xe[NX + NX * NX + 1:NX + NX * NX + 3] + ts * y[6:8]  # the encoder count [rad]
+    nis_prev = xe[NX + NX * NX + 3:]
+    meas = {"encoder": qacc, "gyro": y[8], "accel": y[9:11], "pose": y[0:3]}
     nis = []
     for i, s in enumerate(SENSORS):
         if s not in tn.sensors:
@@ -225,16 +390,31 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
             x, P = xu, Pu
         nis.append(ni)
     count_next = ca.if_else(count + 1 >= nm - 0.5, 0, count + 1)
-    fn = ca.Function("estimator", [y, xe, up, pe], [x[:8], ca.vertcat(x, P, count_next, *nis)],
+    fn = ca.Function("estimator", [y, xe, up, pe],
+                     [x[:8], ca.vertcat(x, P, count_next, qacc, *nis)],
                      ["y", "xe", "u_prev", "p_est"], ["xhat", "xe_next"])
-    x0 = np.asarray(x_start, float)[:8]
-    state0 = np.concatenate([x0, [tn.mu0, 0.0], tn.p0(), [0.0], np.zeros(len(SENSORS))])
-    pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(), [float(n_mocap)]])
+    pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(world.sensors, ts, p_model),
+                         [float(n_mocap)]])
+    # the first tick predicts from t = -Ts: the prior is the start state one tick earlier
+    # (pose and wheel angles moved back by the emitted process model's rates, torque 0)
+    xs = np.concatenate([np.asarray(x_start, float)[:10], [tn.mu0, 0.0]])
+    rate = np.asarray(gen.load("estimation_process")(xs, [0.0, 0.0], pv[:npe])).ravel()
+    x0 = xs.copy()
+    for i in (0, 1, 2, 8, 9):
+        x0[i] -= ts * rate[i]
+    P0 = settled_prior(tn, world.sensors, xs, pv[:npe], ts)
+    if tn.prior_sample:  # the prior mean is the truth plus one draw from the prior
+        x0 += prior_draw(tn, world.sensors, P0)
+    # the encoder register before the first tick, as the sensors block quantised it
+    enc = gen.load("robot_encoder")
+    th_prev = xs[8:10] - xs[6:8] * ts
+    q_prev = np.asarray(enc(th_prev, [0.0, 0.0], [world.sensors.encoder_cpr, ts])[0]).ravel()
+    state0 = np.concatenate([x0, P0, [0.0], q_prev, np.zeros(len(SENSORS))])
     labels = (*(f"ekf_{s}" for s in STATE_LABELS),
               *(f"ekf_P_{i}_{j}" for j in range(NX) for i in range(NX)), "ekf_count",
-              *(f"ekf_nis_{s}" for s in SENSORS))
+              "ekf_q1", "ekf_q2", *(f"ekf_nis_{s}" for s in SENSORS))
     pu = [f"{a}*{b}" for b in STATE_UNITS for a in STATE_UNITS]
-    units = (*STATE_UNITS, *pu, "1", *("1",) * len(SENSORS))
+    units = (*STATE_UNITS, *pu, "1", "rad", "rad", *("1",) * len(SENSORS))
     sources = {"x0, y0, phi, eta_dot, v1, v2, th1_dot, th2_dot":
                f"EKF (emitted estimation_predict / estimation_update_*) on "
                f"{' + '.join(tn.sensors)}; the law reads only the estimate"}
@@ -285,20 +465,17 @@ def trace(res: Any, mu_true: float, gyro_bias: float, block: Any, n_pred: int, t
     Ppost = xc[:, i0 + NX:i0 + NX + NX * NX]
     ia = labels.index("tau_a1")
     tau = xc[:, ia:ia + 2]
-    pred = gen.load("estimation_predict").map(len(xc))
     npe = gen.load("estimation_predict").numel_in("p")
     p, q = block.params[:npe], block.params[npe:npe + NX]
-    xp, Pp = xpost.T, Ppost.T
-    for _ in range(n_pred):
-        xp, Pp = pred(xp, Pp, tau.T, q, p, ts / n_pred)
+    xp, Pp = predict_tick(xpost.T, Ppost.T, tau.T, q, p, ts, n_pred, n_map=len(xc))
     xhat = np.asarray(xp).T.copy()
     xhat[0] = xpost[0]
     Pf = np.asarray(Pp).T.copy()
     Pf[0] = Ppost[0]
     P = Pf.reshape(-1, NX, NX, order="C").transpose(0, 2, 1)
-    nis_all = xc[:, i0 + NX + NX * NX + 1:i0 + NX + NX * NX + 1 + len(SENSORS)]
+    nis_all = xc[:, i0 + NX + NX * NX + 3:i0 + NX + NX * NX + 3 + len(SENSORS)]
     x = np.asarray(res.x)
-    truth = np.column_stack([x[:, :8], np.full(len(x), mu_true), np.full(len(x), gyro_bias)])
+    truth = np.column_stack([x[:, :10], np.full(len(x), mu_true), np.full(len(x), gyro_bias)])
     t = np.asarray(res.t)
     nees = np.full(len(t), np.nan)
     for k in range(len(t)):
@@ -367,24 +544,32 @@ def band(dof: int, n: int, level: float = 0.95) -> tuple[float, float]:
 def consistency(traces: Sequence[EkfTrace], t_from: float = 0.0) -> dict[str, Any]:
     """NEES and NIS statistics of a Monte Carlo set (rows with ``t >= t_from``).
 
-    ANEES(t) is the run-average NEES; its time average is compared with the band of the
-    mean of ``runs x rows`` chi-square(10) values, and the fraction of rows whose
-    ANEES(t) lies in the band of ``runs`` values is reported as well. NIS likewise per
-    sensor (only rows where the sensor updated).
+    Bar-Shalom's test (Bar-Shalom, Li, Kirubarajan 2001, Sec. 5.4): ANEES(t), the average
+    over the ``N`` runs of the NEES at row ``t``, is chi-square(``N n``) / ``N`` for a
+    consistent filter; its 95 % band is ``[chi2_0.025(N n), chi2_0.975(N n)] / N``. The
+    verdict (``nees_inside_band``) compares the TIME AVERAGE of ANEES(t) with that band;
+    also reported: the fraction of rows whose ANEES(t) is inside it, and the much narrower
+    band of the mean of all ``N x rows`` values (``nees_band_all_samples``: valid only if
+    the rows were independent, which they are not). NIS per sensor likewise (its ``dof``,
+    the runs' average at each row where the sensor updated).
     """
     n = len(traces)
     sel = traces[0].t >= t_from
     nees = np.array([tr.nees[sel] for tr in traces])
     anees = nees.mean(axis=0)
-    lo_t, hi_t = band(NX, n)
-    lo, hi = band(NX, n * int(sel.sum()))
+    lo, hi = band(NX, n)
+    lo_a, hi_a = band(NX, n * int(sel.sum()))
+    avg = float(anees.mean())
     out: dict[str, Any] = {
-        "runs": n, "state_dim": NX, "t_from_s": t_from,
-        "nees_time_avg": float(anees.mean()), "nees_band_time_avg": [lo, hi],
-        "nees_inside_band": bool(lo <= anees.mean() <= hi),
-        "nees_fraction_rows_in_band": float(np.mean((anees >= lo_t) & (anees <= hi_t))),
-        "nees_band_per_row": [lo_t, hi_t], "chi2_method": "Wilson-Hilferty",
-        "nis": {},
+        "runs": n, "state_dim": NX, "rows": int(sel.sum()), "t_from_s": t_from,
+        "test": "time average of ANEES(t) (mean over runs at each row) against the 95 % band "
+                "of the mean of N chi2(n) values (Bar-Shalom)",
+        "nees_time_avg": avg, "nees_band_time_avg": [lo, hi],
+        "nees_inside_band": bool(lo <= avg <= hi),
+        "nees_fraction_rows_in_band": float(np.mean((anees >= lo) & (anees <= hi))),
+        "nees_band_all_samples": [lo_a, hi_a],
+        "nees_inside_all_samples_band": bool(lo_a <= avg <= hi_a),
+        "chi2_method": "Wilson-Hilferty", "nis": {},
     }
     for s in SENSORS:
         v = np.array([tr.nis[s][sel] for tr in traces])
@@ -392,11 +577,13 @@ def consistency(traces: Sequence[EkfTrace], t_from: float = 0.0) -> dict[str, An
         if not ok.any():
             continue
         dof = {"encoder": 2, "gyro": 1, "accel": 2, "pose": 3}[s]
-        m = int(ok.sum())
-        blo, bhi = band(dof, m)
-        avg = float(v[ok].mean())
-        out["nis"][s] = {"dof": dof, "time_avg": avg, "band": [blo, bhi],
-                         "inside_band": bool(blo <= avg <= bhi), "samples": m}
+        rows = ok.any(axis=0)
+        anis = np.nanmean(np.where(ok, v, np.nan)[:, rows], axis=0)
+        blo, bhi = band(dof, n)
+        a_ = float(anis.mean())
+        out["nis"][s] = {"dof": dof, "time_avg": a_, "band": [blo, bhi],
+                         "inside_band": bool(blo <= a_ <= bhi), "samples": int(ok.sum()),
+                         "fraction_rows_in_band": float(np.mean((anis >= blo) & (anis <= bhi)))}
     return out
 
 
@@ -437,7 +624,8 @@ def tuning_dict(t: EstimatorTuning) -> dict[str, Any]:
 
 def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, estimator: str = "ekf",
                   tuning: EstimatorTuning | None = None, robot_cfg: Any = None,
-                  seed: int | None = None, controller: str = "esc") -> tuple[Any, Any]:
+                  seed: int | None = None, controller: str = "esc",
+                  error_estimate: bool = False) -> tuple[Any, Any]:
     """Robot-world turning with the EKF (or the pass-through ``truth``) in the loop.
 
     Returns:
@@ -454,8 +642,9 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, estimator: str = "ekf"
         cfg = replace(cfg, world=replace(cfg.world, sensors=replace(cfg.world.sensors,
                                                                     seed=int(seed))))
     if estimator == "truth":
-        run_ = W.simulate_turn(mu, speed, robot_cfg=cfg, controller=controller)
-        run_.metrics["estimator"] = "truth"
+        run_ = W.simulate_turn(mu, speed, robot_cfg=cfg, controller=controller,
+                               error_estimate=error_estimate)
+        run_.metrics["estimator"] = {"kind": "truth"}
         return run_, None
     tn = tuning or EstimatorTuning()
     w = cfg.world
@@ -470,7 +659,7 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, estimator: str = "ekf"
     x0 = np.array([0.0, 0.0, 0.0, 0.0, speed, speed, w0, w0, 0.0, 0.0])
     blk = ekf_block(w, ctl_tyre.p_full(ctl_robot), ctl_tyre.mu, n_m, x0, int(sim.substeps), tn)
     run_ = W.simulate_turn(mu, speed, robot_cfg=cfg, controller=controller,
-                           swap={"estimator": blk})
+                           swap={"estimator": blk}, error_estimate=error_estimate)
     tr = trace(run_.result, mu, w.sensors.gyro_bias, blk, int(tn.n_pred or sim.substeps),
                w.actuators.ts, tn.sensors)
     check_innovations(tr, tn.nis_bound)
@@ -480,7 +669,8 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, estimator: str = "ekf"
 
 def simulate_regulation(law: str = "corrected", start: Any = None, *, estimator: str = "ekf",
                         tuning: EstimatorTuning | None = None, robot_cfg: Any = None,
-                        seed: int | None = None) -> tuple[Any, Any]:
+                        seed: int | None = None,
+                        error_estimate: bool = False) -> tuple[Any, Any]:
     """Robot-world regulation with the EKF (or ``truth``: F's pass-through) in the loop.
 
     Returns:
@@ -499,23 +689,26 @@ def simulate_regulation(law: str = "corrected", start: Any = None, *, estimator:
         cfg = replace(cfg, world=replace(cfg.world, sensors=replace(cfg.world.sensors,
                                                                     seed=int(seed))))
     if estimator == "truth":
-        run_ = W.simulate_regulation(law, start, robot_cfg=cfg)
-        run_.metrics["estimator"] = "truth"
+        run_ = W.simulate_regulation(law, start, robot_cfg=cfg, error_estimate=error_estimate)
+        run_.metrics["estimator"] = {"kind": "truth"}
         return run_, None
     tn = tuning or EstimatorTuning()
     start = start or R.Start()
     w = cfg.world
-    p_full = cfg.tyre.p_full(cfg.robot)
     _, n_m = w.check(cfg.robot, W.REGULATION_RATE_HZ)
-    slopes = sc.controller_model(World(), cfg.robot, p_full, cfg.tyre.eps_v)
-    rate = sc.stiff_rate(p_full, (slopes["alpha"], slopes["beta"]))
-    sub = sc.substeps_for(rate, w.actuators.ts, cfg.substep_factor)
+    # the filter's own RK4 steps: stable (h rate <= 2) on its model at the largest friction
+    # its prior admits, mu0 + 2 mu0_std (the stiffness of the wheel-spin mode grows with mu)
+    p_stiff = replace(cfg.tyre, mu=tn.mu0 + 2 * tn.mu0_std).p_full(cfg.robot)
+    slopes = sc.controller_model(World(), cfg.robot, p_stiff, cfg.tyre.eps_v)
+    rate = sc.stiff_rate(p_stiff, (slopes["alpha"], slopes["beta"]))
+    sub = sc.substeps_for(rate, w.actuators.ts)
     xs = start.state()
     x0 = np.array([*xs, 0.0, 0.0, 0.0, 0.0])
     # the filter's model: the plant tyre's shape at the prior friction (mu is a state)
     p_model = replace(cfg.tyre, mu=tn.mu0).p_full(cfg.robot)
     blk = ekf_block(w, p_model, tn.mu0, n_m, x0, sub, tn)
-    run_ = W.simulate_regulation(law, start, robot_cfg=cfg, swap={"estimator": blk})
+    run_ = W.simulate_regulation(law, start, robot_cfg=cfg, swap={"estimator": blk},
+                                 error_estimate=error_estimate)
     tr = trace(run_.result, cfg.tyre.mu, w.sensors.gyro_bias, blk, int(tn.n_pred or sub),
                w.actuators.ts, tn.sensors)
     check_innovations(tr, tn.nis_bound)
@@ -583,7 +776,7 @@ def observability(tr: EkfTrace, sensors: Sequence[str], t0: float, rows: int = 1
     if tr.tau is None or tr.p is None or k0 + rows >= len(tr.t):
         raise InvalidParameterError(f"observability: window t0 = {t0} s, {rows} rows does not "
                                     "fit the run")
-    prior = np.sqrt(np.diagonal(tn.p0().reshape(NX, NX)))
+    prior = np.sqrt(np.diagonal(tn.p0(sensor_cfg or Sensors()).reshape(NX, NX)))
     x = tr.truth[k0].copy()
     Phi = np.eye(NX)
     blocks = []
@@ -627,7 +820,7 @@ def derived_quantities(tr: EkfTrace, p_model: Mapping[str, float] | None = None,
     pe = ca.SX.sym("p", tr.p.size)
     i1x, i1y = 6, 10  # K1x, K1y in P_FULL order
     mu_nom = pe[npf]
-    scale = x[8] / mu_nom
+    scale = x[I_MU] / mu_nom
     pf = ca.vertcat(pe[:i1x], pe[i1x] * scale, pe[i1x + 1:i1y], pe[i1y] * scale,
                     pe[i1y + 1:npf])
     g = forces(x[:8], pf)[[2, 3, 4, 5]]
@@ -656,7 +849,7 @@ def plot_traces(tr: EkfTrace, path: Any, title: str = "") -> Any:
     fig, ax = plt.subplots(4, 2, figsize=(11, 12))
     sd = np.sqrt(np.maximum(np.diagonal(tr.P, axis1=1, axis2=2), 0))
     panels = [("eta_dot [m/s]", tr.xhat[:, 3], 2 * sd[:, 3], tr.truth[:, 3]),
-              ("mu", tr.xhat[:, 8], 2 * sd[:, 8], tr.truth[:, 8])]
+              ("mu", tr.xhat[:, I_MU], 2 * sd[:, I_MU], tr.truth[:, I_MU])]
     for nm, lab in (("sr1", "slip ratio 1"), ("sr2", "slip ratio 2"), ("sa", "slip angle [rad]"),
                     ("F3", "F3 [N]")):
         d = dq[nm]
@@ -746,7 +939,7 @@ def sensor_comparison(mu: float = 0.3, speed: float = 2.0, seeds: Sequence[int] 
                 trs.append(tr)
                 rad.append(run.metrics.get("steady_radius_m"))
                 f3.append(run.metrics.get("f3_steady_over_peak"))
-                mu2.append(float(tr.xhat[int(np.searchsorted(tr.t, 2.0)), 8]))
+                mu2.append(float(tr.xhat[int(np.searchsorted(tr.t, 2.0)), I_MU]))
         except (EstimatorDivergedError, DivergenceError) as exc:
             out[name] = {"error": str(exc)}
             continue
@@ -768,5 +961,35 @@ def estimator_metrics(tr: EkfTrace, tn: EstimatorTuning) -> dict[str, Any]:
     for k, d in dq.items():
         rms[k] = float(np.sqrt(np.mean((d["est"] - d["truth"]) ** 2)))
     return {"kind": "ekf", "tuning": tuning_dict(tn), "consistency": consistency([tr], 0.05),
-            "rms": rms, "mu_final": float(tr.xhat[-1, 8]),
-            "mu_final_std": float(np.sqrt(tr.P[-1, 8, 8]))}
+            "rms": rms, "mu_final": float(tr.xhat[-1, I_MU]),
+            "mu_final_std": float(np.sqrt(tr.P[-1, I_MU, I_MU]))}
+
+
+def monte_carlo_metrics(traces: Sequence[EkfTrace], t_from: float = 0.05) -> dict[str, Any]:
+    """``metrics.json["estimator"]["monte_carlo"]``: consistency and RMS errors of N runs.
+
+    ``consistency`` (:func:`consistency`: the run-averaged NEES at each row, time-averaged,
+    against the 95 % band of the mean of ``runs x rows`` chi-square(12) values; NIS per
+    sensor likewise), the per-state time-averaged normalised squared errors (which states
+    are inconsistent), and RMS errors over all runs and rows of ``v1, v2, eta_dot, mu`` and
+    of ``F3``, the slip ratios and the slip angle (:func:`derived_quantities`).
+    """
+    rms = rms_errors(traces)
+    dqs = [derived_quantities(tr) for tr in traces]
+    for k in ("F3", "sr1", "sr2", "sa"):
+        err = np.concatenate([d[k]["est"] - d[k]["truth"] for d in dqs])
+        rms[k] = float(np.sqrt(np.mean(err**2)))
+    return {"consistency": consistency(traces, t_from), "per_state_nees": per_state(traces,
+                                                                                    t_from),
+            "rms": rms, "seeds_runs": len(traces)}
+
+
+def per_state(traces: Sequence[EkfTrace], t_from: float = 0.05) -> dict[str, dict[str, float]]:
+    """Per state: the mean over runs and rows of ``e_i^2 / P_ii`` (1 if consistent) and of
+    ``e_i / sqrt(P_ii)`` (0 if unbiased)."""
+    sel = traces[0].t >= t_from
+    e = np.concatenate([(tr.xhat - tr.truth)[sel] for tr in traces])
+    sd = np.concatenate([np.sqrt(np.diagonal(tr.P, axis1=1, axis2=2))[sel] for tr in traces])
+    z = e / sd
+    return {lab: {"z2_mean": float(np.mean(z[:, i] ** 2)), "z_mean": float(np.mean(z[:, i]))}
+            for i, lab in enumerate(STATE_LABELS)}

@@ -574,7 +574,9 @@ SECTIONS: dict[str, str] = {
     # the robot world (slipwmr.world.params, issue 13): read by `--world robot`
     "control": "regulate, turn (--world robot)", "actuators": "regulate, turn (--world robot)",
     "sensors": "regulate, turn (--world robot)",
-    "controller_model": "regulate, turn (--world robot)"}
+    "controller_model": "regulate, turn (--world robot)",
+    # the EKF's tuning (slipwmr.estimation, issue 15): read by `--world robot --estimator ekf`
+    "estimator": "regulate, turn (--world robot)"}
 
 
 @dataclass(frozen=True)
@@ -650,4 +652,8 @@ def load_config(path: str | Path | None) -> Config:
         from slipwmr.world.params import world_from_dict
 
         world_from_dict(data)  # the robot world's sections obey their rules for every command
+    if "estimator" in data:
+        from slipwmr.estimation import tuning_from_dict
+
+        tuning_from_dict(data["estimator"])  # the EKF's tuning obeys its rules likewise
     return cfg

@@ -684,7 +684,10 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--world", choices=("ideal", "robot"), default="ideal",
                    help="ideal (the paper's loop, default) or robot (sampled control, "
                         "drive, sensors; TOML [control] [actuators] [sensors] "
-                        "[controller_model]; slipwmr.world)")
+                        "[controller_model] [estimator]; slipwmr.world)")
+    from slipwmr.world.cli import add_arguments
+
+    add_arguments(p)  # --estimator, --mc (robot world)
     p.set_defaults(func=run)
 
 
@@ -696,6 +699,10 @@ def run(args: argparse.Namespace) -> int:
             is written).
         DivergenceError: the chosen law diverged (after writing its rows and metrics).
     """
+    if args.world != "robot":
+        from slipwmr.world.cli import check_ideal
+
+        check_ideal(args)
     if args.world == "robot":
         from slipwmr.world.cli import regulate
 

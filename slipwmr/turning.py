@@ -442,7 +442,10 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--world", choices=("ideal", "robot"), default="ideal",
                    help="ideal (the paper's loop, default) or robot (sampled control, "
                         "drive, sensors; TOML [control] [actuators] [sensors] "
-                        "[controller_model]; slipwmr.world)")
+                        "[controller_model] [estimator]; slipwmr.world)")
+    from slipwmr.world.cli import add_arguments
+
+    add_arguments(p)  # --estimator, --mc (robot world)
     p.set_defaults(func=run)
 
 
@@ -554,6 +557,10 @@ def run(args: argparse.Namespace) -> int:
         DivergenceError: the ESC run diverged or ended early (after writing its rows and
             metrics, whole).
     """
+    if args.world != "robot":
+        from slipwmr.world.cli import check_ideal
+
+        check_ideal(args)
     if args.world == "robot":
         from slipwmr.world.cli import turn
 

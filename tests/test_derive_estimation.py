@@ -28,11 +28,13 @@ RNG = np.random.default_rng(1515)
 def _point(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A plausible EKF state, torques and parameters (Sec. 4.1 robot, MF tyre)."""
     x = np.array([*rng.uniform(-1, 1, 3), rng.uniform(-0.2, 0.2), *rng.uniform(0.5, 2.5, 2),
-                  *rng.uniform(5, 25, 2), rng.uniform(0.2, 0.9), rng.uniform(-1e-2, 1e-2)])
+                  *rng.uniform(5, 25, 2), *rng.uniform(-30, 30, 2), rng.uniform(0.2, 0.9),
+                  rng.uniform(-1e-2, 1e-2)])
     u = rng.uniform(-2, 2, 2)
     vals = {"m": 10.0, "I": 0.5, "I_w": 0.01, "b": 0.2, "d": 0.05, "r": 0.1,
             "K1x": 24.5, "K2x": 1.65, "K3x": 12.0, "K4x": -0.5, "K1y": 49.0, "K2y": 1.3,
-            "K3y": 10.0, "K4y": -1.0, "eps_v": 0.05, "mu_n": 0.5, "mx": 0.05, "my": -0.02}
+            "K3y": 10.0, "K4y": -1.0, "eps_v": 0.05, "mu_n": 0.5, "mx": 0.05, "my": -0.02,
+            "cpr": 4096.0}
     p = np.array([vals[s.name] for s in DE.P_EKF])
     return x, u, p
 
@@ -41,11 +43,12 @@ def test_process_model_is_the_full_plant_at_the_nominal_friction() -> None:
     f, full = gen.load("estimation_process"), gen.load("model_full_rhs")
     for _ in range(10):
         x, u, p = _point(RNG)
-        x[8] = p[len(S.P_FULL)]  # mu_e = mu_n: K1 unscaled
+        x[E.I_MU] = p[len(S.P_FULL)]  # mu_e = mu_n: K1 unscaled
         got = np.asarray(f(x, u, p)).ravel()
         want = np.asarray(full(x[:8], u, p[:len(S.P_FULL)])).ravel()
         np.testing.assert_allclose(got[:8], want, rtol=1e-13, atol=1e-12)
-        assert np.all(got[8:] == 0.0)  # random walks: zero drift
+        assert np.all(got[8:10] == x[6:8])  # the wheel angles integrate the spin rates
+        assert np.all(got[10:] == 0.0)  # random walks: zero drift
 
 
 def test_friction_state_scales_the_peak_factors_symbolically_and_numerically() -> None:
@@ -57,7 +60,7 @@ def test_friction_state_scales_the_peak_factors_symbolically_and_numerically() -
     f = gen.load("estimation_process")
     x, u, p = _point(RNG)
     x2 = x.copy()
-    x2[8] = 2 * x[8]
+    x2[E.I_MU] = 2 * x[E.I_MU]
     p2 = p.copy()
     i1x, i1y = (S.P_FULL.index(k) for k in (S.K1x, S.K1y))
     p2[i1x] *= 2
@@ -70,14 +73,34 @@ def test_accelerometer_model_is_the_robot_imu_without_noise_and_bias() -> None:
     h, imu = gen.load("estimation_h_accel"), gen.load("robot_imu")
     for _ in range(8):
         x, u, p = _point(RNG)
-        x[8] = p[len(S.P_FULL)]
+        x[E.I_MU] = p[len(S.P_FULL)]
         pf = p[:len(S.P_FULL)]
-        p_imu = [p[-2], p[-1], 0.0, 0.0, 0.0, 0.0, 0.0]
+        p_imu = [p[-3], p[-2], 0.0, 0.0, 0.0, 0.0, 0.0]
         want = np.asarray(imu(x[:8], u, pf, p_imu, np.zeros(3))).ravel()
         got = np.asarray(h(x, u, p)).ravel()
         np.testing.assert_allclose(got, want[1:3], rtol=1e-13, atol=1e-12)
         g = np.asarray(gen.load("estimation_h_gyro")(x, u, p)).ravel()
-        assert abs(g[0] - ((x[4] - x[5]) / (2 * 0.2) + x[9])) < 1e-13
+        assert abs(g[0] - ((x[4] - x[5]) / (2 * 0.2) + x[11])) < 1e-13
+
+
+def test_encoder_model_is_the_floored_count_less_half_a_count() -> None:
+    """The register floors the angle: the model is the cell's centre, within half a count."""
+    h, enc = gen.load("estimation_h_encoder"), gen.load("robot_encoder")
+    rng = np.random.default_rng(4)
+    x, u, p = _point(rng)
+    cpr = p[-1]
+    step = 2 * math.pi / cpr
+    res = []
+    for th in rng.uniform(-30, 30, 400):
+        x[8] = x[9] = th
+        q = float(np.asarray(enc(th, 0.0, [cpr, 1e-3])[0]).ravel()[0])
+        model = np.asarray(h(x, u, p)).ravel()
+        assert model[0] == model[1]
+        res.append(q - model[0])
+    res = np.array(res)
+    assert np.all(np.abs(res) <= step / 2 * (1 + 1e-6))
+    assert abs(res.mean()) < 0.1 * step  # unbiased (a floor without the offset: -step/2)
+    assert res.var() == pytest.approx(step**2 / 12, rel=0.2)  # the tuning's r_encoder
 
 
 def _python_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, q: np.ndarray, p: np.ndarray,
@@ -153,9 +176,31 @@ def test_emitted_joseph_update_matches_the_python_loop(sensor: str) -> None:
         assert np.trace(Pu) < np.trace(P)
 
 
+def test_implicit_covariance_and_state_step_match_numpy() -> None:
+    """The stiff prediction: ``P+ = M P M' + Q dt``, ``M = (I - dt A)^-1``; RK4 of the state."""
+    imp, st = gen.load("estimation_predict_implicit"), gen.load("estimation_step_state")
+    f = gen.load("estimation_process")
+    jac = f.jacobian()
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        x, u, p = _point(rng)
+        P = _random_spd(rng, DE.NX)
+        q = rng.uniform(0, 1e-2, DE.NX)
+        dt = 1e-3
+        A = np.asarray(jac(x, u, p, f(x, u, p))[0])
+        M = np.linalg.inv(np.eye(DE.NX) - dt * A)
+        want = M @ P @ M.T + np.diag(q) * dt
+        got = np.asarray(imp(x, P.ravel(order="F"), u, q, p, dt)).reshape(DE.NX, DE.NX,
+                                                                          order="F")
+        np.testing.assert_allclose(got, (want + want.T) / 2, rtol=1e-10, atol=1e-12)
+        xw, _ = _python_predict(x, P, u, q, p, dt)
+        np.testing.assert_allclose(np.asarray(st(x, u, p, dt)).ravel(), xw, rtol=0, atol=1e-12)
+
+
 def test_filter_step_is_in_the_c_bundle() -> None:
     header = (ROOT / "generated" / "c" / "slipwmr_generated.h").read_text()
-    for name in ("estimation_predict", *(f"estimation_update_{s}" for s in E.SENSORS)):
+    for name in ("estimation_predict", "estimation_predict_implicit", "estimation_step_state",
+                 *(f"estimation_update_{s}" for s in E.SENSORS)):
         assert f"int {name}(" in header, name
     # (the whole bundle compiles with -std=c99 -Wall -Wextra -Werror: tests/test_c_bundle.py)
 
@@ -185,7 +230,12 @@ def test_tuning_defaults_come_from_the_sensor_models() -> None:
     s = Sensors()
     r = E.EstimatorTuning().r(s, 1e-3)
     step = 2 * math.pi / s.encoder_cpr
-    assert r["encoder"][0] == pytest.approx(2 * step**2 / 12 / 1e-6)
+    assert r["encoder"][0] == pytest.approx(step**2 / 12)  # the count, not a speed
+    q = E.EstimatorTuning().q(s, 1e-3, {"m": 17.0, "r": 0.095, "I_w": 0.0023})
+    J = 0.0023 + 17.0 * 0.095**2 / 2
+    assert q[6] == pytest.approx((1e-3 / J) ** 2 * 1e-3)  # torque_noise on a rolling wheel
+    assert q[4] == pytest.approx((0.095 * 1e-3 / J) ** 2 * 1e-3)
+    assert q[0] == 0.0 and q[8] == 0.0
     assert r["gyro"][0] == pytest.approx(s.gyro_noise**2)
     assert r["accel"][0] == pytest.approx(s.acc_noise**2 + s.acc_bias**2)
     assert r["pose"][2] == pytest.approx(s.mocap_heading_noise**2)
@@ -194,12 +244,27 @@ def test_tuning_defaults_come_from_the_sensor_models() -> None:
 @pytest.mark.parametrize(("key", "value", "word"), [
     ("q_mu", -1e-3, "q_mu"), ("r_gyro", -1.0, "r_gyro"), ("p0_vel", 0.0, "p0_vel"),
     ("mu0_std", -0.1, "mu0_std"), ("sensors", ("lidar",), "sensors"),
-    ("nis_bound", 0.0, "nis_bound"), ("q_vel", float("inf"), "q_vel")])
+    ("nis_bound", 0.0, "nis_bound"), ("q_vel", float("inf"), "q_vel"),
+    ("torque_noise", -1e-3, "torque_noise"), ("q_wheel", True, "q_wheel"),
+    ("p0_cov", [[1.0, 2.0], [2.0, 1.0]], "p0_cov"), ("sensors", "gyro", "sensors")])
 def test_bad_tuning_is_refused_naming_it(key: str, value: object, word: str) -> None:
     with pytest.raises(InvalidParameterError, match=word):
         E.tuning_from_dict({key: value})
     with pytest.raises(InvalidParameterError, match="unknown keys"):
         E.tuning_from_dict({"q_typo": 1.0})
+
+
+def test_a_prior_covariance_that_is_not_positive_definite_is_refused() -> None:
+    bad = np.eye(E.NX) * 1e-4
+    bad[3, 4] = bad[4, 3] = 1e-3  # |corr| > 1
+    with pytest.raises(InvalidParameterError, match="p0_cov.*not positive definite"):
+        E.tuning_from_dict({"p0_cov": bad.tolist()})
+    asym = np.eye(E.NX)
+    asym[0, 1] = 0.1
+    with pytest.raises(InvalidParameterError, match="p0_cov.*symmetric"):
+        E.tuning_from_dict({"p0_cov": asym.tolist()})
+    good = E.tuning_from_dict({"p0_cov": (np.eye(E.NX) * 1e-4).tolist()})
+    assert np.allclose(good.p0().reshape(E.NX, E.NX), np.eye(E.NX) * 1e-4)
 
 
 def test_zero_measurement_variance_is_not_positive_definite() -> None:

@@ -17,8 +17,8 @@ def turn() -> tuple[object, E.EkfTrace]:
 def test_turning_on_the_estimate_identifies_mu_within_10_percent_at_2_s(turn) -> None:
     run, tr = turn
     k = int(np.searchsorted(tr.t, 2.0))
-    assert abs(tr.xhat[k, 8] - 0.3) < 0.03  # prior mu0 = 0.5: the filter learnt it
-    assert tr.P[k, 8, 8] < 0.02**2  # and says so: its sigma is informative
+    assert abs(tr.xhat[k, E.I_MU] - 0.3) < 0.03  # prior mu0 = 0.5: the filter learnt it
+    assert tr.P[k, E.I_MU, E.I_MU] < 0.02**2  # and says so: its sigma is informative
     assert any("EKF" in v for v in run.metrics["sources"].values())  # the law reads it
     est = run.metrics["estimator"]
     assert est["kind"] == "ekf" and est["rms"]["F3"] < 5.0 and est["mu_final_std"] < 0.02

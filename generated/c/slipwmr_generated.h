@@ -26,7 +26,7 @@ extern "C" {
  *   paper equations: -
  *   derived by derive.estimation.h_accel (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: accel measurement model
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: axle centre P_o x
  *     [1] y0 [m]: axle centre P_o y
  *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
@@ -35,12 +35,14 @@ extern "C" {
  *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: gyro bias
+ *     [8] th1 [rad]: wheel 1 angle
+ *     [9] th2 [rad]: wheel 2 angle
+ *     [10] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 2 'p' (18 entries; arg[2]):
+ *   input 2 'p' (19 entries; arg[2]):
  *     [0] m [kg]: robot mass
  *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -59,6 +61,7 @@ extern "C" {
  *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: IMU position ahead of P_o (body x)
  *     [17] my [m]: IMU position left of P_o (body y)
+ *     [18] cpr [1]: encoder counts per wheel revolution
  *   output 0 'y' (2 entries; res[0]):
  *     [0] acc_x [m/s^2]: accelerometer measurement model, body x: specific force at its mounting point
  *     [1] acc_y [m/s^2]: accelerometer measurement model, body y: specific force at its mounting point
@@ -81,11 +84,11 @@ int estimation_h_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 #define estimation_h_accel_SZ_RES 1
 #define estimation_h_accel_SZ_IW 0
 #define estimation_h_accel_SZ_W 0
-/* estimation_h_encoder: Encoders (ours): the wheel spin rates ``[th1_dot, th2_dot]``.
+/* estimation_h_encoder: Encoders (ours): the count (times ``2 pi / cpr``) of the wheel angles ``[th1, th2]``.
  *   paper equations: -
  *   derived by derive.estimation.h_encoder (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: encoder measurement model
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: axle centre P_o x
  *     [1] y0 [m]: axle centre P_o y
  *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
@@ -94,12 +97,14 @@ int estimation_h_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: gyro bias
+ *     [8] th1 [rad]: wheel 1 angle
+ *     [9] th2 [rad]: wheel 2 angle
+ *     [10] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 2 'p' (18 entries; arg[2]):
+ *   input 2 'p' (19 entries; arg[2]):
  *     [0] m [kg]: robot mass
  *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -118,9 +123,10 @@ int estimation_h_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: IMU position ahead of P_o (body x)
  *     [17] my [m]: IMU position left of P_o (body y)
+ *     [18] cpr [1]: encoder counts per wheel revolution
  *   output 0 'y' (2 entries; res[0]):
- *     [0] w1 [rad/s]: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
- *     [1] w2 [rad/s]: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [0] q1 [rad]: encoder measurement: angle of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] q2 [rad]: encoder measurement: angle of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  */
 int estimation_h_encoder(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int estimation_h_encoder_checkout(void);
@@ -144,7 +150,7 @@ int estimation_h_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  *   paper equations: -
  *   derived by derive.estimation.h_gyro (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: gyro measurement model
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: axle centre P_o x
  *     [1] y0 [m]: axle centre P_o y
  *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
@@ -153,12 +159,14 @@ int estimation_h_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: gyro bias
+ *     [8] th1 [rad]: wheel 1 angle
+ *     [9] th2 [rad]: wheel 2 angle
+ *     [10] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 2 'p' (18 entries; arg[2]):
+ *   input 2 'p' (19 entries; arg[2]):
  *     [0] m [kg]: robot mass
  *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -177,6 +185,7 @@ int estimation_h_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: IMU position ahead of P_o (body x)
  *     [17] my [m]: IMU position left of P_o (body y)
+ *     [18] cpr [1]: encoder counts per wheel revolution
  *   output 0 'y' (1 entries; res[0]):
  *     [0] gyro [rad/s]: gyro measurement model: yaw rate + gyro bias
  */
@@ -202,7 +211,7 @@ int estimation_h_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *   paper equations: -
  *   derived by derive.estimation.h_pose (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: pose measurement model
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: axle centre P_o x
  *     [1] y0 [m]: axle centre P_o y
  *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
@@ -211,12 +220,14 @@ int estimation_h_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: gyro bias
+ *     [8] th1 [rad]: wheel 1 angle
+ *     [9] th2 [rad]: wheel 2 angle
+ *     [10] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 2 'p' (18 entries; arg[2]):
+ *   input 2 'p' (19 entries; arg[2]):
  *     [0] m [kg]: robot mass
  *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -235,6 +246,7 @@ int estimation_h_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: IMU position ahead of P_o (body x)
  *     [17] my [m]: IMU position left of P_o (body y)
+ *     [18] cpr [1]: encoder counts per wheel revolution
  *   output 0 'y' (3 entries; res[0]):
  *     [0] x0_m [m]: axle centre P_o x
  *     [1] y0_m [m]: axle centre P_o y
@@ -258,11 +270,11 @@ int estimation_h_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define estimation_h_pose_SZ_RES 1
 #define estimation_h_pose_SZ_IW 0
 #define estimation_h_pose_SZ_W 0
-/* estimation_process: Eqs. 1b, 2, 6, 10, 11 (ours, augmented): ``d/dt [x_full, mu_e, b_g]``.
+/* estimation_process: Eqs. 1b, 2, 6, 10, 11 (ours, augmented): ``d/dt [x_full, th1, th2, mu_e, b_g]``.
  *   paper equations: 1b, 2, 6, 10, 11
  *   derived by derive.estimation.process_rhs (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: full plant, K1 scaled by mu_e/mu_n, random-walk mu_e, b_g
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: axle centre P_o x
  *     [1] y0 [m]: axle centre P_o y
  *     [2] phi [rad]: heading (yaw), counter-clockwise from world x
@@ -271,12 +283,14 @@ int estimation_h_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *     [5] v2 [m/s]: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: gyro bias
+ *     [8] th1 [rad]: wheel 1 angle
+ *     [9] th2 [rad]: wheel 2 angle
+ *     [10] mu_e [1]: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: gyro bias
  *   input 1 'u' (2 entries; arg[1]):
  *     [0] tau1 [N*m]: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 2 'p' (18 entries; arg[2]):
+ *   input 2 'p' (19 entries; arg[2]):
  *     [0] m [kg]: robot mass
  *     [1] I [kg*m^2]: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -295,7 +309,8 @@ int estimation_h_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *     [15] mu_n [1]: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: IMU position ahead of P_o (body x)
  *     [17] my [m]: IMU position left of P_o (body y)
- *   output 0 'xdot' (10 entries; res[0]):
+ *     [18] cpr [1]: encoder counts per wheel revolution
+ *   output 0 'xdot' (12 entries; res[0]):
  *     [0] x0_dot [m/s]: rate of: axle centre P_o x
  *     [1] y0_dot [m/s]: rate of: axle centre P_o y
  *     [2] phi_dot [rad/s]: yaw rate (w in Eq. 9)
@@ -304,8 +319,10 @@ int estimation_h_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  *     [5] v2_dot [m/s^2]: rate of v2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_ddot [rad/s^2]: wheel 1 spin acceleration (Wheel 1 is the right wheel)
  *     [7] th2_ddot [rad/s^2]: wheel 2 spin acceleration (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e_dot [1/s]: rate of: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g_dot [rad/s^2]: rate of: gyro bias
+ *     [8] th1_dot [rad/s]: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [9] th2_dot [rad/s]: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [10] mu_e_dot [1/s]: rate of: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g_dot [rad/s^2]: rate of: gyro bias
  */
 int estimation_process(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int estimation_process_checkout(void);
@@ -2359,7 +2376,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *   paper equations: 1b, 2, 6, 10, 11
  *   derived by derive.estimation.build_predict (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: RK4 step + covariance by algorithmic differentiation (ca.jacobian)
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: estimate: axle centre P_o x
  *     [1] y0 [m]: estimate: axle centre P_o y
  *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
@@ -2368,9 +2385,11 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: estimate: gyro bias
- *   input 1 'P' (100 entries; arg[1]):
+ *     [8] th1 [rad]: estimate: wheel 1 angle
+ *     [9] th2 [rad]: estimate: wheel 2 angle
+ *     [10] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: estimate: gyro bias
+ *   input 1 'P' (144 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
@@ -2379,102 +2398,146 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
- *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: covariance entry: P_9_10
+ *     [130] P_10_10 [1]: covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: covariance entry: P_11_11
  *   input 2 'tau' (2 entries; arg[2]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 3 'q' (10 entries; arg[3]):
+ *   input 3 'q' (12 entries; arg[3]):
  *     [0] q_x0 [(m)^2*s]: process noise variance of: axle centre P_o x
  *     [1] q_y0 [(m)^2*s]: process noise variance of: axle centre P_o y
  *     [2] q_phi [(rad)^2*s]: process noise variance of: heading (yaw), counter-clockwise from world x
@@ -2483,9 +2546,11 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [5] q_v2 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] q_th1_dot [(rad/s)^2*s]: process noise variance of: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] q_th2_dot [(rad/s)^2*s]: process noise variance of: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] q_mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
- *     [9] q_b_g [(rad/s)^2*s]: process noise variance of: gyro bias
- *   input 4 'p' (18 entries; arg[4]):
+ *     [8] q_th1 [(rad)^2*s]: process noise variance of: wheel 1 angle
+ *     [9] q_th2 [(rad)^2*s]: process noise variance of: wheel 2 angle
+ *     [10] q_mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
+ *     [11] q_b_g [(rad/s)^2*s]: process noise variance of: gyro bias
+ *   input 4 'p' (19 entries; arg[4]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -2504,9 +2569,10 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
  *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
+ *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
  *   input 5 'dt' (1 entries; arg[5]):
  *     [0] dt [s]: estimator period [s]: dt
- *   output 0 'x_pred' (10 entries; res[0]):
+ *   output 0 'x_pred' (12 entries; res[0]):
  *     [0] x0 [m]: predicted estimate: axle centre P_o x
  *     [1] y0 [m]: predicted estimate: axle centre P_o y
  *     [2] phi [rad]: predicted estimate: heading (yaw), counter-clockwise from world x
@@ -2515,9 +2581,11 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [5] v2 [m/s]: predicted estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: predicted estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: predicted estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: predicted estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: predicted estimate: gyro bias
- *   output 1 'P_pred' (100 entries; res[1]):
+ *     [8] th1 [rad]: predicted estimate: wheel 1 angle
+ *     [9] th2 [rad]: predicted estimate: wheel 2 angle
+ *     [10] mu_e [1]: predicted estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: predicted estimate: gyro bias
+ *   output 1 'P_pred' (144 entries; res[1]):
  *     [0] P_0_0 [m*m]: predicted covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: predicted covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: predicted covariance entry: P_2_0
@@ -2526,98 +2594,142 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [5] P_5_0 [m/s*m]: predicted covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: predicted covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: predicted covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: predicted covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: predicted covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: predicted covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: predicted covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: predicted covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: predicted covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: predicted covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: predicted covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: predicted covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: predicted covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: predicted covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: predicted covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: predicted covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: predicted covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: predicted covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: predicted covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: predicted covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: predicted covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: predicted covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: predicted covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: predicted covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: predicted covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: predicted covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: predicted covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: predicted covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: predicted covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: predicted covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: predicted covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: predicted covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: predicted covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: predicted covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: predicted covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: predicted covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: predicted covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: predicted covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: predicted covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: predicted covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: predicted covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: predicted covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: predicted covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: predicted covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: predicted covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: predicted covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: predicted covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: predicted covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: predicted covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: predicted covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: predicted covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: predicted covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: predicted covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: predicted covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: predicted covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: predicted covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: predicted covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: predicted covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: predicted covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: predicted covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: predicted covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: predicted covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: predicted covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: predicted covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: predicted covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: predicted covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: predicted covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: predicted covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: predicted covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: predicted covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: predicted covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: predicted covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: predicted covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: predicted covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: predicted covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: predicted covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: predicted covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: predicted covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: predicted covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: predicted covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: predicted covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: predicted covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: predicted covariance entry: P_7_8
- *     [88] P_8_8 [1]: predicted covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: predicted covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: predicted covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: predicted covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: predicted covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: predicted covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: predicted covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: predicted covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: predicted covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: predicted covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: predicted covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: predicted covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: predicted covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: predicted covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: predicted covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: predicted covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: predicted covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: predicted covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: predicted covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: predicted covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: predicted covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: predicted covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: predicted covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: predicted covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: predicted covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: predicted covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: predicted covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: predicted covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: predicted covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: predicted covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: predicted covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: predicted covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: predicted covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: predicted covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: predicted covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: predicted covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: predicted covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: predicted covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: predicted covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: predicted covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: predicted covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: predicted covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: predicted covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: predicted covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: predicted covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: predicted covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: predicted covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: predicted covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: predicted covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: predicted covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: predicted covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: predicted covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: predicted covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: predicted covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: predicted covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: predicted covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: predicted covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: predicted covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: predicted covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: predicted covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: predicted covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: predicted covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: predicted covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: predicted covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: predicted covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: predicted covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: predicted covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: predicted covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: predicted covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: predicted covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: predicted covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: predicted covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: predicted covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: predicted covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: predicted covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: predicted covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: predicted covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: predicted covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: predicted covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: predicted covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: predicted covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: predicted covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: predicted covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: predicted covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: predicted covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: predicted covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: predicted covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: predicted covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: predicted covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: predicted covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: predicted covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: predicted covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: predicted covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: predicted covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: predicted covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: predicted covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: predicted covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: predicted covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: predicted covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: predicted covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: predicted covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: predicted covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: predicted covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: predicted covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: predicted covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: predicted covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: predicted covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: predicted covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: predicted covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: predicted covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: predicted covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: predicted covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: predicted covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: predicted covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: predicted covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: predicted covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: predicted covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: predicted covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: predicted covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: predicted covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: predicted covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: predicted covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: predicted covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: predicted covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: predicted covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: predicted covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: predicted covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: predicted covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: predicted covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: predicted covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: predicted covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: predicted covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: predicted covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: predicted covariance entry: P_9_10
+ *     [130] P_10_10 [1]: predicted covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: predicted covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: predicted covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: predicted covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: predicted covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: predicted covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: predicted covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: predicted covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: predicted covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: predicted covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: predicted covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: predicted covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: predicted covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: predicted covariance entry: P_11_11
  */
 int estimation_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int estimation_predict_checkout(void);
@@ -2637,11 +2749,11 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 #define estimation_predict_SZ_RES 2
 #define estimation_predict_SZ_IW 0
 #define estimation_predict_SZ_W 0
-/* estimation_update_accel: EKF update for ``sensor`` (ours): Joseph form, innovation and NIS.
- *   paper equations: -
- *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
- *   notes: ours: Joseph-form EKF update with the accel; H by ca.jacobian
- *   input 0 'x' (10 entries; arg[0]):
+/* estimation_predict_implicit: Covariance over one tick by the linearly implicit (backward Euler) transition (ours).
+ *   paper equations: 1b, 2, 6, 10, 11
+ *   derived by derive.estimation.build_predict_implicit (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: covariance by the backward-Euler transition (I - dt A)^-1, A by ca.jacobian
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: estimate: axle centre P_o x
  *     [1] y0 [m]: estimate: axle centre P_o y
  *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
@@ -2650,9 +2762,11 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: estimate: gyro bias
- *   input 1 'P' (100 entries; arg[1]):
+ *     [8] th1 [rad]: estimate: wheel 1 angle
+ *     [9] th2 [rad]: estimate: wheel 2 angle
+ *     [10] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: estimate: gyro bias
+ *   input 1 'P' (144 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
@@ -2661,108 +2775,159 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
- *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
- *   input 2 'y' (2 entries; arg[2]):
- *     [0] acc_x [m/s^2]: measurement: accelerometer measurement model, body x: specific force at its mounting point
- *     [1] acc_y [m/s^2]: measurement: accelerometer measurement model, body y: specific force at its mounting point
- *   input 3 'r' (2 entries; arg[3]):
- *     [0] r_acc_x [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body x: specific force at its mounting point
- *     [1] r_acc_y [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body y: specific force at its mounting point
- *   input 4 'tau' (2 entries; arg[4]):
+ *     [8] P_8_0 [rad*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: covariance entry: P_9_10
+ *     [130] P_10_10 [1]: covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: covariance entry: P_11_11
+ *   input 2 'tau' (2 entries; arg[2]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 5 'p' (18 entries; arg[5]):
+ *   input 3 'q' (12 entries; arg[3]):
+ *     [0] q_x0 [(m)^2*s]: process noise variance of: axle centre P_o x
+ *     [1] q_y0 [(m)^2*s]: process noise variance of: axle centre P_o y
+ *     [2] q_phi [(rad)^2*s]: process noise variance of: heading (yaw), counter-clockwise from world x
+ *     [3] q_eta_dot [(m/s)^2*s]: process noise variance of: lateral speed of P_o (and of each wheel centre)
+ *     [4] q_v1 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] q_v2 [(m/s)^2*s]: process noise variance of: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] q_th1_dot [(rad/s)^2*s]: process noise variance of: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] q_th2_dot [(rad/s)^2*s]: process noise variance of: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] q_th1 [(rad)^2*s]: process noise variance of: wheel 1 angle
+ *     [9] q_th2 [(rad)^2*s]: process noise variance of: wheel 2 angle
+ *     [10] q_mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
+ *     [11] q_b_g [(rad/s)^2*s]: process noise variance of: gyro bias
+ *   input 4 'p' (19 entries; arg[4]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -2781,7 +2946,439 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
  *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
- *   output 0 'x_upd' (10 entries; res[0]):
+ *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
+ *   input 5 'dt' (1 entries; arg[5]):
+ *     [0] dt [s]: estimator period [s]: dt
+ *   output 0 'P_pred' (144 entries; res[0]):
+ *     [0] P_0_0 [m*m]: predicted covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: predicted covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: predicted covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: predicted covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: predicted covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: predicted covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: predicted covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: predicted covariance entry: P_7_0
+ *     [8] P_8_0 [rad*m]: predicted covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: predicted covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: predicted covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: predicted covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: predicted covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: predicted covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: predicted covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: predicted covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: predicted covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: predicted covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: predicted covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: predicted covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: predicted covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: predicted covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: predicted covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: predicted covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: predicted covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: predicted covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: predicted covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: predicted covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: predicted covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: predicted covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: predicted covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: predicted covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: predicted covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: predicted covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: predicted covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: predicted covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: predicted covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: predicted covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: predicted covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: predicted covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: predicted covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: predicted covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: predicted covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: predicted covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: predicted covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: predicted covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: predicted covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: predicted covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: predicted covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: predicted covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: predicted covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: predicted covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: predicted covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: predicted covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: predicted covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: predicted covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: predicted covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: predicted covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: predicted covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: predicted covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: predicted covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: predicted covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: predicted covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: predicted covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: predicted covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: predicted covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: predicted covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: predicted covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: predicted covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: predicted covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: predicted covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: predicted covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: predicted covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: predicted covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: predicted covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: predicted covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: predicted covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: predicted covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: predicted covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: predicted covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: predicted covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: predicted covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: predicted covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: predicted covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: predicted covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: predicted covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: predicted covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: predicted covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: predicted covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: predicted covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: predicted covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: predicted covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: predicted covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: predicted covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: predicted covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: predicted covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: predicted covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: predicted covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: predicted covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: predicted covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: predicted covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: predicted covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: predicted covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: predicted covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: predicted covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: predicted covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: predicted covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: predicted covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: predicted covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: predicted covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: predicted covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: predicted covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: predicted covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: predicted covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: predicted covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: predicted covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: predicted covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: predicted covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: predicted covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: predicted covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: predicted covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: predicted covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: predicted covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: predicted covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: predicted covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: predicted covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: predicted covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: predicted covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: predicted covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: predicted covariance entry: P_9_10
+ *     [130] P_10_10 [1]: predicted covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: predicted covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: predicted covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: predicted covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: predicted covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: predicted covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: predicted covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: predicted covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: predicted covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: predicted covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: predicted covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: predicted covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: predicted covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: predicted covariance entry: P_11_11
+ */
+int estimation_predict_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_predict_implicit_checkout(void);
+void estimation_predict_implicit_release(int mem);
+void estimation_predict_implicit_incref(void);
+void estimation_predict_implicit_decref(void);
+casadi_int estimation_predict_implicit_n_in(void);
+casadi_int estimation_predict_implicit_n_out(void);
+casadi_real estimation_predict_implicit_default_in(casadi_int i);
+const char* estimation_predict_implicit_name_in(casadi_int i);
+const char* estimation_predict_implicit_name_out(casadi_int i);
+const casadi_int* estimation_predict_implicit_sparsity_in(casadi_int i);
+const casadi_int* estimation_predict_implicit_sparsity_out(casadi_int i);
+int estimation_predict_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_predict_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_predict_implicit_SZ_ARG 6
+#define estimation_predict_implicit_SZ_RES 1
+#define estimation_predict_implicit_SZ_IW 0
+#define estimation_predict_implicit_SZ_W 0
+/* estimation_step_state: One RK4 step of the state only (ours): ``x+ = RK4(x, tau, dt)`` of the process model.
+ *   paper equations: 1b, 2, 6, 10, 11
+ *   derived by derive.estimation.build_step_state (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: one RK4 step of the EKF state
+ *   input 0 'x' (12 entries; arg[0]):
+ *     [0] x0 [m]: estimate: axle centre P_o x
+ *     [1] y0 [m]: estimate: axle centre P_o y
+ *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] th1 [rad]: estimate: wheel 1 angle
+ *     [9] th2 [rad]: estimate: wheel 2 angle
+ *     [10] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: estimate: gyro bias
+ *   input 1 'tau' (2 entries; arg[1]):
+ *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 2 'p' (19 entries; arg[2]):
+ *     [0] m [kg]: plant parameter: robot mass
+ *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: plant parameter: half track: wheel centre to P_o
+ *     [4] d [m]: plant parameter: distance P_c ahead of P_o
+ *     [5] r [m]: plant parameter: wheel radius
+ *     [6] K1x [N]: plant parameter: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: plant parameter: longitudinal MF shape factor
+ *     [8] K3x [1]: plant parameter: longitudinal MF stiffness factor
+ *     [9] K4x [1]: plant parameter: longitudinal MF curvature factor
+ *     [10] K1y [N]: plant parameter: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: plant parameter: lateral MF shape factor
+ *     [12] K3y [1/rad]: plant parameter: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: plant parameter: lateral MF curvature factor
+ *     [14] eps_v [m/s]: plant parameter: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
+ *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
+ *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
+ *   input 3 'dt' (1 entries; arg[3]):
+ *     [0] dt [s]: estimator period [s]: dt
+ *   output 0 'x_pred' (12 entries; res[0]):
+ *     [0] x0 [m]: predicted estimate: axle centre P_o x
+ *     [1] y0 [m]: predicted estimate: axle centre P_o y
+ *     [2] phi [rad]: predicted estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: predicted estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: predicted estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: predicted estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: predicted estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: predicted estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] th1 [rad]: predicted estimate: wheel 1 angle
+ *     [9] th2 [rad]: predicted estimate: wheel 2 angle
+ *     [10] mu_e [1]: predicted estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: predicted estimate: gyro bias
+ */
+int estimation_step_state(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_step_state_checkout(void);
+void estimation_step_state_release(int mem);
+void estimation_step_state_incref(void);
+void estimation_step_state_decref(void);
+casadi_int estimation_step_state_n_in(void);
+casadi_int estimation_step_state_n_out(void);
+casadi_real estimation_step_state_default_in(casadi_int i);
+const char* estimation_step_state_name_in(casadi_int i);
+const char* estimation_step_state_name_out(casadi_int i);
+const casadi_int* estimation_step_state_sparsity_in(casadi_int i);
+const casadi_int* estimation_step_state_sparsity_out(casadi_int i);
+int estimation_step_state_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_step_state_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_step_state_SZ_ARG 4
+#define estimation_step_state_SZ_RES 1
+#define estimation_step_state_SZ_IW 0
+#define estimation_step_state_SZ_W 0
+/* estimation_update_accel: EKF update for ``sensor`` (ours): Joseph form, innovation and NIS.
+ *   paper equations: -
+ *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: Joseph-form EKF update with the accel; H by ca.jacobian
+ *   input 0 'x' (12 entries; arg[0]):
+ *     [0] x0 [m]: estimate: axle centre P_o x
+ *     [1] y0 [m]: estimate: axle centre P_o y
+ *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
+ *     [3] eta_dot [m/s]: estimate: lateral speed of P_o (and of each wheel centre)
+ *     [4] v1 [m/s]: estimate: longitudinal speed of the wheel 1 centre (Wheel 1 is the right wheel)
+ *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
+ *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [8] th1 [rad]: estimate: wheel 1 angle
+ *     [9] th2 [rad]: estimate: wheel 2 angle
+ *     [10] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: estimate: gyro bias
+ *   input 1 'P' (144 entries; arg[1]):
+ *     [0] P_0_0 [m*m]: covariance entry: P_0_0
+ *     [1] P_1_0 [m*m]: covariance entry: P_1_0
+ *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
+ *     [3] P_3_0 [m/s*m]: covariance entry: P_3_0
+ *     [4] P_4_0 [m/s*m]: covariance entry: P_4_0
+ *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
+ *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
+ *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
+ *     [8] P_8_0 [rad*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: covariance entry: P_9_10
+ *     [130] P_10_10 [1]: covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: covariance entry: P_11_11
+ *   input 2 'y' (2 entries; arg[2]):
+ *     [0] acc_x [m/s^2]: measurement: accelerometer measurement model, body x: specific force at its mounting point
+ *     [1] acc_y [m/s^2]: measurement: accelerometer measurement model, body y: specific force at its mounting point
+ *   input 3 'r' (2 entries; arg[3]):
+ *     [0] r_acc_x [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body x: specific force at its mounting point
+ *     [1] r_acc_y [(m/s^2)^2]: measurement noise variance of: accelerometer measurement model, body y: specific force at its mounting point
+ *   input 4 'tau' (2 entries; arg[4]):
+ *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 5 'p' (19 entries; arg[5]):
+ *     [0] m [kg]: plant parameter: robot mass
+ *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
+ *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
+ *     [3] b [m]: plant parameter: half track: wheel centre to P_o
+ *     [4] d [m]: plant parameter: distance P_c ahead of P_o
+ *     [5] r [m]: plant parameter: wheel radius
+ *     [6] K1x [N]: plant parameter: longitudinal MF peak factor (prop. to mu and load)
+ *     [7] K2x [1]: plant parameter: longitudinal MF shape factor
+ *     [8] K3x [1]: plant parameter: longitudinal MF stiffness factor
+ *     [9] K4x [1]: plant parameter: longitudinal MF curvature factor
+ *     [10] K1y [N]: plant parameter: lateral MF peak factor (prop. to mu and load)
+ *     [11] K2y [1]: plant parameter: lateral MF shape factor
+ *     [12] K3y [1/rad]: plant parameter: lateral MF stiffness factor (per rad)
+ *     [13] K4y [1]: plant parameter: lateral MF curvature factor
+ *     [14] eps_v [m/s]: plant parameter: speed regularisation: |v| -> sqrt(v^2 + eps_v^2) in slip denominators
+ *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
+ *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
+ *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
+ *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
+ *   output 0 'x_upd' (12 entries; res[0]):
  *     [0] x0 [m]: updated estimate: axle centre P_o x
  *     [1] y0 [m]: updated estimate: axle centre P_o y
  *     [2] phi [rad]: updated estimate: heading (yaw), counter-clockwise from world x
@@ -2790,9 +3387,11 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [5] v2 [m/s]: updated estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: updated estimate: gyro bias
- *   output 1 'P_upd' (100 entries; res[1]):
+ *     [8] th1 [rad]: updated estimate: wheel 1 angle
+ *     [9] th2 [rad]: updated estimate: wheel 2 angle
+ *     [10] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: updated estimate: gyro bias
+ *   output 1 'P_upd' (144 entries; res[1]):
  *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: updated covariance entry: P_2_0
@@ -2801,98 +3400,142 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [5] P_5_0 [m/s*m]: updated covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: updated covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: updated covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: updated covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: updated covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: updated covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: updated covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: updated covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: updated covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: updated covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: updated covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: updated covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: updated covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: updated covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: updated covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
- *     [88] P_8_8 [1]: updated covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: updated covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: updated covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: updated covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: updated covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: updated covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: updated covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: updated covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: updated covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: updated covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: updated covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: updated covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: updated covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: updated covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: updated covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: updated covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: updated covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: updated covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: updated covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: updated covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: updated covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: updated covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: updated covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: updated covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: updated covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: updated covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: updated covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: updated covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: updated covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: updated covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: updated covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: updated covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: updated covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: updated covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: updated covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: updated covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: updated covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: updated covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: updated covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: updated covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: updated covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: updated covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: updated covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: updated covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: updated covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: updated covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: updated covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: updated covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: updated covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: updated covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: updated covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: updated covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: updated covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: updated covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: updated covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: updated covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: updated covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: updated covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: updated covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: updated covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: updated covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: updated covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: updated covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: updated covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: updated covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: updated covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: updated covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: updated covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: updated covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: updated covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: updated covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: updated covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: updated covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: updated covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: updated covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: updated covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: updated covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: updated covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: updated covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: updated covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: updated covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: updated covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: updated covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: updated covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: updated covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: updated covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: updated covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: updated covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: updated covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: updated covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: updated covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: updated covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: updated covariance entry: P_9_10
+ *     [130] P_10_10 [1]: updated covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: updated covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: updated covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: updated covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: updated covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: updated covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: updated covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: updated covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: updated covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: updated covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: updated covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: updated covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: updated covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: updated covariance entry: P_11_11
  *   output 2 'innov' (2 entries; res[2]):
  *     [0] acc_x [m/s^2]: innovation: accelerometer measurement model, body x: specific force at its mounting point
  *     [1] acc_y [m/s^2]: innovation: accelerometer measurement model, body y: specific force at its mounting point
@@ -2921,7 +3564,7 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *   paper equations: -
  *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: Joseph-form EKF update with the encoder; H by ca.jacobian
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: estimate: axle centre P_o x
  *     [1] y0 [m]: estimate: axle centre P_o y
  *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
@@ -2930,9 +3573,11 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: estimate: gyro bias
- *   input 1 'P' (100 entries; arg[1]):
+ *     [8] th1 [rad]: estimate: wheel 1 angle
+ *     [9] th2 [rad]: estimate: wheel 2 angle
+ *     [10] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: estimate: gyro bias
+ *   input 1 'P' (144 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
@@ -2941,108 +3586,152 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
- *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: covariance entry: P_9_10
+ *     [130] P_10_10 [1]: covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: covariance entry: P_11_11
  *   input 2 'y' (2 entries; arg[2]):
- *     [0] w1 [rad/s]: measurement: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
- *     [1] w2 [rad/s]: measurement: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [0] q1 [rad]: measurement: encoder measurement: angle of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] q2 [rad]: measurement: encoder measurement: angle of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 3 'r' (2 entries; arg[3]):
- *     [0] r_w1 [(rad/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
- *     [1] r_w2 [(rad/s)^2]: measurement noise variance of: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [0] r_q1 [(rad)^2]: measurement noise variance of: encoder measurement: angle of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] r_q2 [(rad)^2]: measurement noise variance of: encoder measurement: angle of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 5 'p' (18 entries; arg[5]):
+ *   input 5 'p' (19 entries; arg[5]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -3061,7 +3750,8 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
  *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
- *   output 0 'x_upd' (10 entries; res[0]):
+ *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
+ *   output 0 'x_upd' (12 entries; res[0]):
  *     [0] x0 [m]: updated estimate: axle centre P_o x
  *     [1] y0 [m]: updated estimate: axle centre P_o y
  *     [2] phi [rad]: updated estimate: heading (yaw), counter-clockwise from world x
@@ -3070,9 +3760,11 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [5] v2 [m/s]: updated estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: updated estimate: gyro bias
- *   output 1 'P_upd' (100 entries; res[1]):
+ *     [8] th1 [rad]: updated estimate: wheel 1 angle
+ *     [9] th2 [rad]: updated estimate: wheel 2 angle
+ *     [10] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: updated estimate: gyro bias
+ *   output 1 'P_upd' (144 entries; res[1]):
  *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: updated covariance entry: P_2_0
@@ -3081,101 +3773,145 @@ int estimation_update_accel_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  *     [5] P_5_0 [m/s*m]: updated covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: updated covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: updated covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: updated covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: updated covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: updated covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: updated covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: updated covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: updated covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: updated covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: updated covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: updated covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: updated covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: updated covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: updated covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
- *     [88] P_8_8 [1]: updated covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: updated covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: updated covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: updated covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: updated covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: updated covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: updated covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: updated covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: updated covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: updated covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: updated covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: updated covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: updated covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: updated covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: updated covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: updated covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: updated covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: updated covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: updated covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: updated covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: updated covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: updated covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: updated covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: updated covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: updated covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: updated covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: updated covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: updated covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: updated covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: updated covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: updated covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: updated covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: updated covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: updated covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: updated covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: updated covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: updated covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: updated covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: updated covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: updated covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: updated covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: updated covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: updated covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: updated covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: updated covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: updated covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: updated covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: updated covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: updated covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: updated covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: updated covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: updated covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: updated covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: updated covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: updated covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: updated covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: updated covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: updated covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: updated covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: updated covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: updated covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: updated covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: updated covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: updated covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: updated covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: updated covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: updated covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: updated covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: updated covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: updated covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: updated covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: updated covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: updated covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: updated covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: updated covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: updated covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: updated covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: updated covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: updated covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: updated covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: updated covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: updated covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: updated covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: updated covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: updated covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: updated covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: updated covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: updated covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: updated covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: updated covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: updated covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: updated covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: updated covariance entry: P_9_10
+ *     [130] P_10_10 [1]: updated covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: updated covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: updated covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: updated covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: updated covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: updated covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: updated covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: updated covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: updated covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: updated covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: updated covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: updated covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: updated covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: updated covariance entry: P_11_11
  *   output 2 'innov' (2 entries; res[2]):
- *     [0] w1 [rad/s]: innovation: encoder measurement: spin rate of wheel 1 (Wheel 1 is the right wheel)
- *     [1] w2 [rad/s]: innovation: encoder measurement: spin rate of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *     [0] q1 [rad]: innovation: encoder measurement: angle of wheel 1 (Wheel 1 is the right wheel)
+ *     [1] q2 [rad]: innovation: encoder measurement: angle of wheel 2 (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *   output 3 'nis' (1 entries; res[3]):
  *     [0] nis [1]: normalised innovation squared (chi-square with dim(y) degrees of freedom): nis
  */
@@ -3201,7 +3937,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *   paper equations: -
  *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: Joseph-form EKF update with the gyro; H by ca.jacobian
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: estimate: axle centre P_o x
  *     [1] y0 [m]: estimate: axle centre P_o y
  *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
@@ -3210,9 +3946,11 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: estimate: gyro bias
- *   input 1 'P' (100 entries; arg[1]):
+ *     [8] th1 [rad]: estimate: wheel 1 angle
+ *     [9] th2 [rad]: estimate: wheel 2 angle
+ *     [10] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: estimate: gyro bias
+ *   input 1 'P' (144 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
@@ -3221,98 +3959,142 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
- *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: covariance entry: P_9_10
+ *     [130] P_10_10 [1]: covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: covariance entry: P_11_11
  *   input 2 'y' (1 entries; arg[2]):
  *     [0] gyro [rad/s]: measurement: gyro measurement model: yaw rate + gyro bias
  *   input 3 'r' (1 entries; arg[3]):
@@ -3320,7 +4102,7 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 5 'p' (18 entries; arg[5]):
+ *   input 5 'p' (19 entries; arg[5]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -3339,7 +4121,8 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
  *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
- *   output 0 'x_upd' (10 entries; res[0]):
+ *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
+ *   output 0 'x_upd' (12 entries; res[0]):
  *     [0] x0 [m]: updated estimate: axle centre P_o x
  *     [1] y0 [m]: updated estimate: axle centre P_o y
  *     [2] phi [rad]: updated estimate: heading (yaw), counter-clockwise from world x
@@ -3348,9 +4131,11 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [5] v2 [m/s]: updated estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: updated estimate: gyro bias
- *   output 1 'P_upd' (100 entries; res[1]):
+ *     [8] th1 [rad]: updated estimate: wheel 1 angle
+ *     [9] th2 [rad]: updated estimate: wheel 2 angle
+ *     [10] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: updated estimate: gyro bias
+ *   output 1 'P_upd' (144 entries; res[1]):
  *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: updated covariance entry: P_2_0
@@ -3359,98 +4144,142 @@ int estimation_update_encoder_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  *     [5] P_5_0 [m/s*m]: updated covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: updated covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: updated covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: updated covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: updated covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: updated covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: updated covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: updated covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: updated covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: updated covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: updated covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: updated covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: updated covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: updated covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: updated covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
- *     [88] P_8_8 [1]: updated covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: updated covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: updated covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: updated covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: updated covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: updated covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: updated covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: updated covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: updated covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: updated covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: updated covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: updated covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: updated covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: updated covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: updated covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: updated covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: updated covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: updated covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: updated covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: updated covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: updated covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: updated covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: updated covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: updated covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: updated covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: updated covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: updated covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: updated covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: updated covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: updated covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: updated covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: updated covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: updated covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: updated covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: updated covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: updated covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: updated covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: updated covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: updated covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: updated covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: updated covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: updated covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: updated covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: updated covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: updated covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: updated covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: updated covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: updated covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: updated covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: updated covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: updated covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: updated covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: updated covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: updated covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: updated covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: updated covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: updated covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: updated covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: updated covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: updated covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: updated covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: updated covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: updated covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: updated covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: updated covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: updated covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: updated covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: updated covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: updated covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: updated covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: updated covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: updated covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: updated covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: updated covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: updated covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: updated covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: updated covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: updated covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: updated covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: updated covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: updated covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: updated covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: updated covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: updated covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: updated covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: updated covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: updated covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: updated covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: updated covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: updated covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: updated covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: updated covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: updated covariance entry: P_9_10
+ *     [130] P_10_10 [1]: updated covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: updated covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: updated covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: updated covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: updated covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: updated covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: updated covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: updated covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: updated covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: updated covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: updated covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: updated covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: updated covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: updated covariance entry: P_11_11
  *   output 2 'innov' (1 entries; res[2]):
  *     [0] gyro [rad/s]: innovation: gyro measurement model: yaw rate + gyro bias
  *   output 3 'nis' (1 entries; res[3]):
@@ -3478,7 +4307,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *   paper equations: -
  *   derived by derive.estimation.build_update (derive/); Do NOT modify by hand: run `make derive`.
  *   notes: ours: Joseph-form EKF update with the pose; H by ca.jacobian
- *   input 0 'x' (10 entries; arg[0]):
+ *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: estimate: axle centre P_o x
  *     [1] y0 [m]: estimate: axle centre P_o y
  *     [2] phi [rad]: estimate: heading (yaw), counter-clockwise from world x
@@ -3487,9 +4316,11 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [5] v2 [m/s]: estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: estimate: gyro bias
- *   input 1 'P' (100 entries; arg[1]):
+ *     [8] th1 [rad]: estimate: wheel 1 angle
+ *     [9] th2 [rad]: estimate: wheel 2 angle
+ *     [10] mu_e [1]: estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: estimate: gyro bias
+ *   input 1 'P' (144 entries; arg[1]):
  *     [0] P_0_0 [m*m]: covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: covariance entry: P_2_0
@@ -3498,98 +4329,142 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [5] P_5_0 [m/s*m]: covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: covariance entry: P_7_8
- *     [88] P_8_8 [1]: covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: covariance entry: P_9_10
+ *     [130] P_10_10 [1]: covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: covariance entry: P_11_11
  *   input 2 'y' (3 entries; arg[2]):
  *     [0] x0_m [m]: measurement: axle centre P_o x
  *     [1] y0_m [m]: measurement: axle centre P_o y
@@ -3601,7 +4476,7 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *   input 4 'tau' (2 entries; arg[4]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 5 'p' (18 entries; arg[5]):
+ *   input 5 'p' (19 entries; arg[5]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -3620,7 +4495,8 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [15] mu_n [1]: plant parameter: (ours) friction coefficient the tyre's K1x, K1y are given at
  *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
  *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
- *   output 0 'x_upd' (10 entries; res[0]):
+ *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
+ *   output 0 'x_upd' (12 entries; res[0]):
  *     [0] x0 [m]: updated estimate: axle centre P_o x
  *     [1] y0 [m]: updated estimate: axle centre P_o y
  *     [2] phi [rad]: updated estimate: heading (yaw), counter-clockwise from world x
@@ -3629,9 +4505,11 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [5] v2 [m/s]: updated estimate: longitudinal speed of the wheel 2 centre (wheel 2 is the left wheel; Wheel 1 is the right wheel)
  *     [6] th1_dot [rad/s]: updated estimate: wheel 1 spin rate (Wheel 1 is the right wheel)
  *     [7] th2_dot [rad/s]: updated estimate: wheel 2 spin rate (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *     [8] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
- *     [9] b_g [rad/s]: updated estimate: gyro bias
- *   output 1 'P_upd' (100 entries; res[1]):
+ *     [8] th1 [rad]: updated estimate: wheel 1 angle
+ *     [9] th2 [rad]: updated estimate: wheel 2 angle
+ *     [10] mu_e [1]: updated estimate: (ours) friction coefficient as an estimated EKF state
+ *     [11] b_g [rad/s]: updated estimate: gyro bias
+ *   output 1 'P_upd' (144 entries; res[1]):
  *     [0] P_0_0 [m*m]: updated covariance entry: P_0_0
  *     [1] P_1_0 [m*m]: updated covariance entry: P_1_0
  *     [2] P_2_0 [rad*m]: updated covariance entry: P_2_0
@@ -3640,98 +4518,142 @@ int estimation_update_gyro_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  *     [5] P_5_0 [m/s*m]: updated covariance entry: P_5_0
  *     [6] P_6_0 [rad/s*m]: updated covariance entry: P_6_0
  *     [7] P_7_0 [rad/s*m]: updated covariance entry: P_7_0
- *     [8] P_8_0 [1*m]: updated covariance entry: P_8_0
- *     [9] P_9_0 [rad/s*m]: updated covariance entry: P_9_0
- *     [10] P_0_1 [m*m]: updated covariance entry: P_0_1
- *     [11] P_1_1 [m*m]: updated covariance entry: P_1_1
- *     [12] P_2_1 [rad*m]: updated covariance entry: P_2_1
- *     [13] P_3_1 [m/s*m]: updated covariance entry: P_3_1
- *     [14] P_4_1 [m/s*m]: updated covariance entry: P_4_1
- *     [15] P_5_1 [m/s*m]: updated covariance entry: P_5_1
- *     [16] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
- *     [17] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
- *     [18] P_8_1 [1*m]: updated covariance entry: P_8_1
- *     [19] P_9_1 [rad/s*m]: updated covariance entry: P_9_1
- *     [20] P_0_2 [m*rad]: updated covariance entry: P_0_2
- *     [21] P_1_2 [m*rad]: updated covariance entry: P_1_2
- *     [22] P_2_2 [rad*rad]: updated covariance entry: P_2_2
- *     [23] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
- *     [24] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
- *     [25] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
- *     [26] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
- *     [27] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
- *     [28] P_8_2 [1*rad]: updated covariance entry: P_8_2
- *     [29] P_9_2 [rad/s*rad]: updated covariance entry: P_9_2
- *     [30] P_0_3 [m*m/s]: updated covariance entry: P_0_3
- *     [31] P_1_3 [m*m/s]: updated covariance entry: P_1_3
- *     [32] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
- *     [33] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
- *     [34] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
- *     [35] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
- *     [36] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
- *     [37] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
- *     [38] P_8_3 [1*m/s]: updated covariance entry: P_8_3
- *     [39] P_9_3 [rad/s*m/s]: updated covariance entry: P_9_3
- *     [40] P_0_4 [m*m/s]: updated covariance entry: P_0_4
- *     [41] P_1_4 [m*m/s]: updated covariance entry: P_1_4
- *     [42] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
- *     [43] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
- *     [44] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
- *     [45] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
- *     [46] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
- *     [47] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
- *     [48] P_8_4 [1*m/s]: updated covariance entry: P_8_4
- *     [49] P_9_4 [rad/s*m/s]: updated covariance entry: P_9_4
- *     [50] P_0_5 [m*m/s]: updated covariance entry: P_0_5
- *     [51] P_1_5 [m*m/s]: updated covariance entry: P_1_5
- *     [52] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
- *     [53] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
- *     [54] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
- *     [55] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
- *     [56] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
- *     [57] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
- *     [58] P_8_5 [1*m/s]: updated covariance entry: P_8_5
- *     [59] P_9_5 [rad/s*m/s]: updated covariance entry: P_9_5
- *     [60] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
- *     [61] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
- *     [62] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
- *     [63] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
- *     [64] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
- *     [65] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
- *     [66] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
- *     [67] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
- *     [68] P_8_6 [1*rad/s]: updated covariance entry: P_8_6
- *     [69] P_9_6 [rad/s*rad/s]: updated covariance entry: P_9_6
- *     [70] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
- *     [71] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
- *     [72] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
- *     [73] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
- *     [74] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
- *     [75] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
- *     [76] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
- *     [77] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
- *     [78] P_8_7 [1*rad/s]: updated covariance entry: P_8_7
- *     [79] P_9_7 [rad/s*rad/s]: updated covariance entry: P_9_7
- *     [80] P_0_8 [m*1]: updated covariance entry: P_0_8
- *     [81] P_1_8 [m*1]: updated covariance entry: P_1_8
- *     [82] P_2_8 [rad*1]: updated covariance entry: P_2_8
- *     [83] P_3_8 [m/s*1]: updated covariance entry: P_3_8
- *     [84] P_4_8 [m/s*1]: updated covariance entry: P_4_8
- *     [85] P_5_8 [m/s*1]: updated covariance entry: P_5_8
- *     [86] P_6_8 [rad/s*1]: updated covariance entry: P_6_8
- *     [87] P_7_8 [rad/s*1]: updated covariance entry: P_7_8
- *     [88] P_8_8 [1]: updated covariance entry: P_8_8
- *     [89] P_9_8 [rad/s*1]: updated covariance entry: P_9_8
- *     [90] P_0_9 [m*rad/s]: updated covariance entry: P_0_9
- *     [91] P_1_9 [m*rad/s]: updated covariance entry: P_1_9
- *     [92] P_2_9 [rad*rad/s]: updated covariance entry: P_2_9
- *     [93] P_3_9 [m/s*rad/s]: updated covariance entry: P_3_9
- *     [94] P_4_9 [m/s*rad/s]: updated covariance entry: P_4_9
- *     [95] P_5_9 [m/s*rad/s]: updated covariance entry: P_5_9
- *     [96] P_6_9 [rad/s*rad/s]: updated covariance entry: P_6_9
- *     [97] P_7_9 [rad/s*rad/s]: updated covariance entry: P_7_9
- *     [98] P_8_9 [1*rad/s]: updated covariance entry: P_8_9
- *     [99] P_9_9 [rad/s*rad/s]: updated covariance entry: P_9_9
+ *     [8] P_8_0 [rad*m]: updated covariance entry: P_8_0
+ *     [9] P_9_0 [rad*m]: updated covariance entry: P_9_0
+ *     [10] P_10_0 [1*m]: updated covariance entry: P_10_0
+ *     [11] P_11_0 [rad/s*m]: updated covariance entry: P_11_0
+ *     [12] P_0_1 [m*m]: updated covariance entry: P_0_1
+ *     [13] P_1_1 [m*m]: updated covariance entry: P_1_1
+ *     [14] P_2_1 [rad*m]: updated covariance entry: P_2_1
+ *     [15] P_3_1 [m/s*m]: updated covariance entry: P_3_1
+ *     [16] P_4_1 [m/s*m]: updated covariance entry: P_4_1
+ *     [17] P_5_1 [m/s*m]: updated covariance entry: P_5_1
+ *     [18] P_6_1 [rad/s*m]: updated covariance entry: P_6_1
+ *     [19] P_7_1 [rad/s*m]: updated covariance entry: P_7_1
+ *     [20] P_8_1 [rad*m]: updated covariance entry: P_8_1
+ *     [21] P_9_1 [rad*m]: updated covariance entry: P_9_1
+ *     [22] P_10_1 [1*m]: updated covariance entry: P_10_1
+ *     [23] P_11_1 [rad/s*m]: updated covariance entry: P_11_1
+ *     [24] P_0_2 [m*rad]: updated covariance entry: P_0_2
+ *     [25] P_1_2 [m*rad]: updated covariance entry: P_1_2
+ *     [26] P_2_2 [rad*rad]: updated covariance entry: P_2_2
+ *     [27] P_3_2 [m/s*rad]: updated covariance entry: P_3_2
+ *     [28] P_4_2 [m/s*rad]: updated covariance entry: P_4_2
+ *     [29] P_5_2 [m/s*rad]: updated covariance entry: P_5_2
+ *     [30] P_6_2 [rad/s*rad]: updated covariance entry: P_6_2
+ *     [31] P_7_2 [rad/s*rad]: updated covariance entry: P_7_2
+ *     [32] P_8_2 [rad*rad]: updated covariance entry: P_8_2
+ *     [33] P_9_2 [rad*rad]: updated covariance entry: P_9_2
+ *     [34] P_10_2 [1*rad]: updated covariance entry: P_10_2
+ *     [35] P_11_2 [rad/s*rad]: updated covariance entry: P_11_2
+ *     [36] P_0_3 [m*m/s]: updated covariance entry: P_0_3
+ *     [37] P_1_3 [m*m/s]: updated covariance entry: P_1_3
+ *     [38] P_2_3 [rad*m/s]: updated covariance entry: P_2_3
+ *     [39] P_3_3 [m/s*m/s]: updated covariance entry: P_3_3
+ *     [40] P_4_3 [m/s*m/s]: updated covariance entry: P_4_3
+ *     [41] P_5_3 [m/s*m/s]: updated covariance entry: P_5_3
+ *     [42] P_6_3 [rad/s*m/s]: updated covariance entry: P_6_3
+ *     [43] P_7_3 [rad/s*m/s]: updated covariance entry: P_7_3
+ *     [44] P_8_3 [rad*m/s]: updated covariance entry: P_8_3
+ *     [45] P_9_3 [rad*m/s]: updated covariance entry: P_9_3
+ *     [46] P_10_3 [1*m/s]: updated covariance entry: P_10_3
+ *     [47] P_11_3 [rad/s*m/s]: updated covariance entry: P_11_3
+ *     [48] P_0_4 [m*m/s]: updated covariance entry: P_0_4
+ *     [49] P_1_4 [m*m/s]: updated covariance entry: P_1_4
+ *     [50] P_2_4 [rad*m/s]: updated covariance entry: P_2_4
+ *     [51] P_3_4 [m/s*m/s]: updated covariance entry: P_3_4
+ *     [52] P_4_4 [m/s*m/s]: updated covariance entry: P_4_4
+ *     [53] P_5_4 [m/s*m/s]: updated covariance entry: P_5_4
+ *     [54] P_6_4 [rad/s*m/s]: updated covariance entry: P_6_4
+ *     [55] P_7_4 [rad/s*m/s]: updated covariance entry: P_7_4
+ *     [56] P_8_4 [rad*m/s]: updated covariance entry: P_8_4
+ *     [57] P_9_4 [rad*m/s]: updated covariance entry: P_9_4
+ *     [58] P_10_4 [1*m/s]: updated covariance entry: P_10_4
+ *     [59] P_11_4 [rad/s*m/s]: updated covariance entry: P_11_4
+ *     [60] P_0_5 [m*m/s]: updated covariance entry: P_0_5
+ *     [61] P_1_5 [m*m/s]: updated covariance entry: P_1_5
+ *     [62] P_2_5 [rad*m/s]: updated covariance entry: P_2_5
+ *     [63] P_3_5 [m/s*m/s]: updated covariance entry: P_3_5
+ *     [64] P_4_5 [m/s*m/s]: updated covariance entry: P_4_5
+ *     [65] P_5_5 [m/s*m/s]: updated covariance entry: P_5_5
+ *     [66] P_6_5 [rad/s*m/s]: updated covariance entry: P_6_5
+ *     [67] P_7_5 [rad/s*m/s]: updated covariance entry: P_7_5
+ *     [68] P_8_5 [rad*m/s]: updated covariance entry: P_8_5
+ *     [69] P_9_5 [rad*m/s]: updated covariance entry: P_9_5
+ *     [70] P_10_5 [1*m/s]: updated covariance entry: P_10_5
+ *     [71] P_11_5 [rad/s*m/s]: updated covariance entry: P_11_5
+ *     [72] P_0_6 [m*rad/s]: updated covariance entry: P_0_6
+ *     [73] P_1_6 [m*rad/s]: updated covariance entry: P_1_6
+ *     [74] P_2_6 [rad*rad/s]: updated covariance entry: P_2_6
+ *     [75] P_3_6 [m/s*rad/s]: updated covariance entry: P_3_6
+ *     [76] P_4_6 [m/s*rad/s]: updated covariance entry: P_4_6
+ *     [77] P_5_6 [m/s*rad/s]: updated covariance entry: P_5_6
+ *     [78] P_6_6 [rad/s*rad/s]: updated covariance entry: P_6_6
+ *     [79] P_7_6 [rad/s*rad/s]: updated covariance entry: P_7_6
+ *     [80] P_8_6 [rad*rad/s]: updated covariance entry: P_8_6
+ *     [81] P_9_6 [rad*rad/s]: updated covariance entry: P_9_6
+ *     [82] P_10_6 [1*rad/s]: updated covariance entry: P_10_6
+ *     [83] P_11_6 [rad/s*rad/s]: updated covariance entry: P_11_6
+ *     [84] P_0_7 [m*rad/s]: updated covariance entry: P_0_7
+ *     [85] P_1_7 [m*rad/s]: updated covariance entry: P_1_7
+ *     [86] P_2_7 [rad*rad/s]: updated covariance entry: P_2_7
+ *     [87] P_3_7 [m/s*rad/s]: updated covariance entry: P_3_7
+ *     [88] P_4_7 [m/s*rad/s]: updated covariance entry: P_4_7
+ *     [89] P_5_7 [m/s*rad/s]: updated covariance entry: P_5_7
+ *     [90] P_6_7 [rad/s*rad/s]: updated covariance entry: P_6_7
+ *     [91] P_7_7 [rad/s*rad/s]: updated covariance entry: P_7_7
+ *     [92] P_8_7 [rad*rad/s]: updated covariance entry: P_8_7
+ *     [93] P_9_7 [rad*rad/s]: updated covariance entry: P_9_7
+ *     [94] P_10_7 [1*rad/s]: updated covariance entry: P_10_7
+ *     [95] P_11_7 [rad/s*rad/s]: updated covariance entry: P_11_7
+ *     [96] P_0_8 [m*rad]: updated covariance entry: P_0_8
+ *     [97] P_1_8 [m*rad]: updated covariance entry: P_1_8
+ *     [98] P_2_8 [rad*rad]: updated covariance entry: P_2_8
+ *     [99] P_3_8 [m/s*rad]: updated covariance entry: P_3_8
+ *     [100] P_4_8 [m/s*rad]: updated covariance entry: P_4_8
+ *     [101] P_5_8 [m/s*rad]: updated covariance entry: P_5_8
+ *     [102] P_6_8 [rad/s*rad]: updated covariance entry: P_6_8
+ *     [103] P_7_8 [rad/s*rad]: updated covariance entry: P_7_8
+ *     [104] P_8_8 [rad*rad]: updated covariance entry: P_8_8
+ *     [105] P_9_8 [rad*rad]: updated covariance entry: P_9_8
+ *     [106] P_10_8 [1*rad]: updated covariance entry: P_10_8
+ *     [107] P_11_8 [rad/s*rad]: updated covariance entry: P_11_8
+ *     [108] P_0_9 [m*rad]: updated covariance entry: P_0_9
+ *     [109] P_1_9 [m*rad]: updated covariance entry: P_1_9
+ *     [110] P_2_9 [rad*rad]: updated covariance entry: P_2_9
+ *     [111] P_3_9 [m/s*rad]: updated covariance entry: P_3_9
+ *     [112] P_4_9 [m/s*rad]: updated covariance entry: P_4_9
+ *     [113] P_5_9 [m/s*rad]: updated covariance entry: P_5_9
+ *     [114] P_6_9 [rad/s*rad]: updated covariance entry: P_6_9
+ *     [115] P_7_9 [rad/s*rad]: updated covariance entry: P_7_9
+ *     [116] P_8_9 [rad*rad]: updated covariance entry: P_8_9
+ *     [117] P_9_9 [rad*rad]: updated covariance entry: P_9_9
+ *     [118] P_10_9 [1*rad]: updated covariance entry: P_10_9
+ *     [119] P_11_9 [rad/s*rad]: updated covariance entry: P_11_9
+ *     [120] P_0_10 [m*1]: updated covariance entry: P_0_10
+ *     [121] P_1_10 [m*1]: updated covariance entry: P_1_10
+ *     [122] P_2_10 [rad*1]: updated covariance entry: P_2_10
+ *     [123] P_3_10 [m/s*1]: updated covariance entry: P_3_10
+ *     [124] P_4_10 [m/s*1]: updated covariance entry: P_4_10
+ *     [125] P_5_10 [m/s*1]: updated covariance entry: P_5_10
+ *     [126] P_6_10 [rad/s*1]: updated covariance entry: P_6_10
+ *     [127] P_7_10 [rad/s*1]: updated covariance entry: P_7_10
+ *     [128] P_8_10 [rad*1]: updated covariance entry: P_8_10
+ *     [129] P_9_10 [rad*1]: updated covariance entry: P_9_10
+ *     [130] P_10_10 [1]: updated covariance entry: P_10_10
+ *     [131] P_11_10 [rad/s*1]: updated covariance entry: P_11_10
+ *     [132] P_0_11 [m*rad/s]: updated covariance entry: P_0_11
+ *     [133] P_1_11 [m*rad/s]: updated covariance entry: P_1_11
+ *     [134] P_2_11 [rad*rad/s]: updated covariance entry: P_2_11
+ *     [135] P_3_11 [m/s*rad/s]: updated covariance entry: P_3_11
+ *     [136] P_4_11 [m/s*rad/s]: updated covariance entry: P_4_11
+ *     [137] P_5_11 [m/s*rad/s]: updated covariance entry: P_5_11
+ *     [138] P_6_11 [rad/s*rad/s]: updated covariance entry: P_6_11
+ *     [139] P_7_11 [rad/s*rad/s]: updated covariance entry: P_7_11
+ *     [140] P_8_11 [rad*rad/s]: updated covariance entry: P_8_11
+ *     [141] P_9_11 [rad*rad/s]: updated covariance entry: P_9_11
+ *     [142] P_10_11 [1*rad/s]: updated covariance entry: P_10_11
+ *     [143] P_11_11 [rad/s*rad/s]: updated covariance entry: P_11_11
  *   output 2 'innov' (3 entries; res[2]):
  *     [0] x0_m [m]: innovation: axle centre P_o x
  *     [1] y0_m [m]: innovation: axle centre P_o y
