@@ -44,7 +44,7 @@ def test_observability_needs_the_pose_for_the_pose(turn) -> None:
     _, tr = turn
     without = E.observability(tr, ("encoder", "gyro"), 1.0, rows=5, n_sub=10)
     with_pose = E.observability(tr, ("encoder", "gyro", "pose"), 1.0, rows=5, n_sub=10)
-    assert without["rank"] == 7 and with_pose["rank"] == 10
+    assert without["rank"] == E.NX - 3 and with_pose["rank"] == E.NX  # x0, y0, phi: pose only
     assert without["posterior_over_prior_std"]["x0"] > 0.99
     assert with_pose["posterior_over_prior_std"]["x0"] < 0.5
     assert with_pose["posterior_over_prior_std"]["mu_e"] < 0.1  # tyres excited: mu seen

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -227,13 +228,86 @@ def test_cli_robot_regulate_writes_the_world_fields(tmp_path: Path) -> None:
     toml = tmp_path / "p.toml"
     toml.write_text("[control]\nrate_hz = 50.0\n[sensors]\nseed = 3\n[sim]\nt_final = 1.0\n")
     args = argparse.Namespace(params=toml, t_final=None, law="corrected", x0=-2.0, y0=-1.0,
-                              phi0=math.pi / 2, out=tmp_path / "out")
+                              phi0=math.pi / 2, out=tmp_path / "out", estimator="truth")
     assert cli.regulate(args) == 0
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["world"] == "robot" and m["control_rate_hz"] == 50.0
     assert m["settings"]["sensors"]["seed"] == 3
     assert m["integration_error_estimate"]["final_position_diff_m"] < 1e-3
     assert (tmp_path / "out" / "trajectory.csv").exists()
+    assert m["estimator"] == {"kind": "truth"}
+
+
+def test_cli_estimator_truth_and_the_estimator_section(tmp_path: Path, capsys: Any) -> None:
+    import json
+
+    from slipwmr.cli import main
+
+    toml = tmp_path / "p.toml"
+    toml.write_text("[estimator]\nq_mu = 2e-4\n[sim]\nt_final = 0.5\n")
+    out = tmp_path / "truth"
+    assert main(["regulate", "--world", "robot", "--estimator", "truth", "--params",
+                 str(toml), "--out", str(out), "--no-plots"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["estimator"] == {"kind": "truth"}
+    assert not any("EKF" in v for v in m["sources"].values())
+    out = tmp_path / "ekf"
+    assert main(["regulate", "--world", "robot", "--params", str(toml), "--out", str(out),
+                 "--no-plots"]) == 0
+    m = json.loads((out / "metrics.json").read_text())  # the robot world's default: the EKF
+    assert m["estimator"]["kind"] == "ekf" and m["estimator"]["tuning"]["q_mu"] == 2e-4
+    assert any("EKF" in v for v in m["sources"].values())
+    assert "regulate --world robot --law corrected --estimator ekf" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("section", "word"), [
+    ("q_mu = -1e-3", "estimator.q_mu"), ("torque_noise = -1.0", "estimator.torque_noise"),
+    ("p0_vel = 0.0", "estimator.p0_vel"), ("r_gyro = 0.0", "estimator.r_gyro"),
+    ("p0_cov = [[1.0, 2.0], [2.0, 1.0]]", "estimator.p0_cov"), ("q_typo = 1.0", "unknown keys")])
+def test_cli_bad_estimator_tuning_exits_2_naming_it(tmp_path: Path, capsys: Any, section: str,
+                                                     word: str) -> None:
+    from slipwmr.cli import main
+
+    toml = tmp_path / "p.toml"
+    toml.write_text(f"[estimator]\n{section}\n")
+    out = tmp_path / "out"
+    assert main(["regulate", "--world", "robot", "--params", str(toml), "--out", str(out),
+                 "--t-final", "0.1"]) == 2
+    assert word in capsys.readouterr().err
+    assert not out.exists()
+    # load_config checks the section for every command (the ideal world's too)
+    if "r_gyro" not in section:  # a derived variance is checked where the sensors are known
+        assert main(["turn", "--params", str(toml), "--out", str(out)]) == 2
+
+
+def test_cli_estimator_flags_are_refused_in_the_ideal_world(tmp_path: Path,
+                                                            capsys: Any) -> None:
+    from slipwmr.cli import main
+
+    out = tmp_path / "out"
+    assert main(["regulate", "--estimator", "ekf", "--out", str(out)]) == 2
+    assert "--world robot" in capsys.readouterr().err
+    assert main(["turn", "--world", "robot", "--estimator", "truth", "--mc", "3",
+                 "--out", str(out)]) == 2
+    assert "--estimator ekf" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_turn_mc_adds_the_consistency_figures(tmp_path: Path) -> None:
+    import json
+
+    from slipwmr.cli import main
+
+    out = tmp_path / "out"
+    assert main(["turn", "--world", "robot", "--t-final", "0.6", "--mc", "2", "--out",
+                 str(out), "--no-plots", "--no-references"]) == 0
+    mc = json.loads((out / "metrics.json").read_text())["estimator"]["monte_carlo"]
+    c = mc["consistency"]
+    assert c["runs"] == 2 and c["state_dim"] == 12 and len(c["nees_band_time_avg"]) == 2
+    assert set(c["nis"]) == {"encoder", "gyro", "pose"}
+    for k in ("v1", "v2", "eta_dot", "sr1", "sr2", "sa", "F3", "mu_e"):
+        assert math.isfinite(mc["rms"][k]), k
+    assert set(mc["per_state_nees"]) >= {"mu_e", "v1", "th1"}
 
 
 def test_cli_bad_toml_writes_nothing(tmp_path: Path) -> None:
