@@ -59,3 +59,17 @@ def test_innovation_beyond_its_bound_stops_with_the_time() -> None:
 def test_bad_estimator_name_is_refused() -> None:
     with pytest.raises(InvalidParameterError, match="estimator"):
         E.simulate_turn(0.3, 2.0, estimator="ukf")
+
+
+@pytest.mark.slow
+def test_regulation_on_the_estimate_parks_from_the_sec41_start_and_grid_starts() -> None:
+    from slipwmr.world.run import grid_starts_robot
+
+    run, tr = E.simulate_regulation("corrected")
+    m = run.metrics
+    assert m["final_position_error_m"] <= 0.03 and m["final_heading_error_rad"] <= 0.03
+    assert any("EKF" in v for v in m["sources"].values())
+    for st in grid_starts_robot()[::25]:  # 4 of the 100 (all 100: README, Estimation)
+        m = E.simulate_regulation("corrected", st)[0].metrics
+        assert m["final_position_error_m"] <= 0.03, st
+        assert m["final_heading_error_rad"] <= 0.03, st

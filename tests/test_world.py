@@ -244,20 +244,20 @@ def test_cli_estimator_truth_and_the_estimator_section(tmp_path: Path, capsys: A
     from slipwmr.cli import main
 
     toml = tmp_path / "p.toml"
-    toml.write_text("[estimator]\nq_mu = 2e-4\n[sim]\nt_final = 0.5\n")
+    toml.write_text("[estimator]\nq_mu = 2e-4\n")
     out = tmp_path / "truth"
-    assert main(["regulate", "--world", "robot", "--estimator", "truth", "--params",
-                 str(toml), "--out", str(out), "--no-plots"]) == 0
+    assert main(["turn", "--world", "robot", "--estimator", "truth", "--params", str(toml),
+                 "--t-final", "0.3", "--out", str(out), "--no-plots"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["estimator"] == {"kind": "truth"}
     assert not any("EKF" in v for v in m["sources"].values())
     out = tmp_path / "ekf"
-    assert main(["regulate", "--world", "robot", "--params", str(toml), "--out", str(out),
-                 "--no-plots"]) == 0
+    assert main(["turn", "--world", "robot", "--params", str(toml), "--t-final", "0.3",
+                 "--out", str(out), "--no-plots"]) == 0
     m = json.loads((out / "metrics.json").read_text())  # the robot world's default: the EKF
     assert m["estimator"]["kind"] == "ekf" and m["estimator"]["tuning"]["q_mu"] == 2e-4
     assert any("EKF" in v for v in m["sources"].values())
-    assert "regulate --world robot --law corrected --estimator ekf" in capsys.readouterr().out
+    assert "turn --world robot --estimator ekf" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(("section", "word"), [
