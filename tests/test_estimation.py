@@ -17,8 +17,8 @@ def turn() -> tuple[object, E.EkfTrace]:
 def test_turning_on_the_estimate_identifies_mu_within_10_percent_at_2_s(turn) -> None:
     run, tr = turn
     k = int(np.searchsorted(tr.t, 2.0))
-    assert abs(tr.xhat[k, 8] - 0.3) < 0.03  # prior mu0 = 0.5: the filter learnt it
-    assert tr.P[k, 8, 8] < 0.02**2  # and says so: its sigma is informative
+    assert abs(tr.xhat[k, E.I_MU] - 0.3) < 0.03  # prior mu0 = 0.5: the filter learnt it
+    assert tr.P[k, E.I_MU, E.I_MU] < 0.02**2  # and says so: its sigma is informative
     assert any("EKF" in v for v in run.metrics["sources"].values())  # the law reads it
     est = run.metrics["estimator"]
     assert est["kind"] == "ekf" and est["rms"]["F3"] < 5.0 and est["mu_final_std"] < 0.02
@@ -44,7 +44,7 @@ def test_observability_needs_the_pose_for_the_pose(turn) -> None:
     _, tr = turn
     without = E.observability(tr, ("encoder", "gyro"), 1.0, rows=5, n_sub=10)
     with_pose = E.observability(tr, ("encoder", "gyro", "pose"), 1.0, rows=5, n_sub=10)
-    assert without["rank"] == 7 and with_pose["rank"] == 10
+    assert without["rank"] == E.NX - 3 and with_pose["rank"] == E.NX  # x0, y0, phi: pose only
     assert without["posterior_over_prior_std"]["x0"] > 0.99
     assert with_pose["posterior_over_prior_std"]["x0"] < 0.5
     assert with_pose["posterior_over_prior_std"]["mu_e"] < 0.1  # tyres excited: mu seen
@@ -59,3 +59,21 @@ def test_innovation_beyond_its_bound_stops_with_the_time() -> None:
 def test_bad_estimator_name_is_refused() -> None:
     with pytest.raises(InvalidParameterError, match="estimator"):
         E.simulate_turn(0.3, 2.0, estimator="ukf")
+
+
+@pytest.mark.slow
+def test_regulation_on_the_estimate_parks_from_the_sec41_start_and_grid_starts() -> None:
+    from slipwmr.world.run import grid_starts_robot
+
+    run, tr = E.simulate_regulation("corrected")
+    m = run.metrics
+    assert m["final_position_error_m"] <= 0.03 and m["final_heading_error_rad"] <= 0.03
+    assert any("EKF" in v for v in m["sources"].values())
+    ok = 0
+    for st in grid_starts_robot()[:10]:  # the first 10 of the 100 (all 100: README)
+        try:
+            m = E.simulate_regulation("corrected", st)[0].metrics
+        except E.EstimatorDivergedError:  # measured: 8 of the 100 starts (README)
+            continue
+        ok += m["final_position_error_m"] <= 0.03 and m["final_heading_error_rad"] <= 0.03
+    assert ok >= 9  # the bar: >= 90 % of the grid
