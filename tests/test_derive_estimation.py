@@ -231,10 +231,12 @@ def test_tuning_defaults_come_from_the_sensor_models() -> None:
     r = E.EstimatorTuning().r(s, 1e-3)
     step = 2 * math.pi / s.encoder_cpr
     assert r["encoder"][0] == pytest.approx(step**2 / 12)  # the count, not a speed
-    q = E.EstimatorTuning().q(s, 1e-3, {"m": 17.0, "r": 0.095, "I_w": 0.0023})
+    tn = E.EstimatorTuning()
+    q = tn.q(s, 1e-3, {"m": 17.0, "r": 0.095, "I_w": 0.0023})
     J = 0.0023 + 17.0 * 0.095**2 / 2
-    assert q[6] == pytest.approx((1e-3 / J) ** 2 * 1e-3)  # torque_noise on a rolling wheel
-    assert q[4] == pytest.approx((0.095 * 1e-3 / J) ** 2 * 1e-3)
+    tq = tn.torque_noise
+    assert q[6] == pytest.approx((tq / J) ** 2 * 1e-3)  # torque_noise on a rolling wheel
+    assert q[4] == pytest.approx((0.095 * tq / J) ** 2 * 1e-3)
     assert q[0] == 0.0 and q[8] == 0.0
     assert r["gyro"][0] == pytest.approx(s.gyro_noise**2)
     assert r["accel"][0] == pytest.approx(s.acc_noise**2 + s.acc_bias**2)
