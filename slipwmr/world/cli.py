@@ -31,9 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "gyro, pose; TOML [estimator]) or truth (the sensors passed through "
                         "and the true slip velocities with noise)")
     p.add_argument("--mc", type=int, default=0, metavar="N",
-                   help="robot world, --estimator ekf: also run N seeded Monte Carlo runs "
-                        "(seeds seed+1 .. seed+N) and add their NEES/NIS consistency and RMS "
-                        "errors to metrics.json")
+                   help="robot world, --estimator ekf: a Monte Carlo of N seeded runs (this "
+                        "run and N-1 more, seeds seed+1 .. seed+N-1); their NEES/NIS "
+                        "consistency and RMS errors go into metrics.json")
 
 
 def check_ideal(args: argparse.Namespace) -> None:
