@@ -1,19 +1,47 @@
-"""Issue 16: the comparison's split and verdict logic (slipwmr.compare)."""
+"""Issue 16: the comparison's split, metrics and verdict logic (slipwmr.compare)."""
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import pytest
 
 from slipwmr import compare
 
 
-def test_training_and_test_tasks_are_disjoint() -> None:
-    train, test = compare.split(4, 20)
-    assert len(test) == 40  # >= 40 test tasks in the full version
+@pytest.mark.parametrize("world", compare.WORLD_NAMES)
+def test_training_and_test_tasks_are_disjoint(world: str) -> None:
+    size = compare.SIZES["full"][world]
+    train, test = compare.split(size["train"], size["test"], world)
+    assert len(test) >= 40  # >= 40 test tasks in the full version, in both worlds
     assert not {t.key() for t in train} & {t.key() for t in test}
-    assert {t.regime for t in test} == set(compare.REGIMES)
+    assert not {(t.start.x0, t.start.y0, t.start.phi0) for t in train} & {
+        (t.start.x0, t.start.y0, t.start.phi0) for t in test}  # not even a shared start
+    assert {t.regime for t in test} == set(compare.REGIMES[world])
+    assert {t.world for t in train + test} == {world}
+
+
+def test_regimes_differ_in_slip() -> None:
+    ideal, robot = compare.REGIMES["ideal"], compare.REGIMES["robot"]
+    assert ideal["low"].alpha < ideal["nominal"].alpha
+    assert robot["low"].mu < robot["nominal"].mu
+    assert robot["low"].B_lon < robot["nominal"].B_lon
+
+
+def test_row_metrics_settle_rule() -> None:
+    t = np.linspace(0.0, 10.0, 11)
+    pos = np.array([1.0, 0.5, 0.2, 0.005, 0.02, 0.005, 0.004, 0.003, 0.002, 0.001, 0.001])
+    phi = np.full(11, 0.001)
+    w = np.full(11, 2.0)
+    m = compare.row_metrics(t, pos, 0 * pos, phi, w, -w, False)
+    assert m["success"] and m["settle_time_s"] == 5.0  # the last entry into the box
+    assert m["peak_wheel_speed_rad_s"] == 2.0
+    assert m["energy_rad2_s"] == pytest.approx(80.0)  # (4 + 4) rad^2/s^2 x 10 s
+    assert not compare.row_metrics(t, pos, 0 * pos, phi, w, w, True)["success"]
+    phi_off = phi.copy()
+    phi_off[-1] = 0.02
+    assert compare.row_metrics(t, pos, 0 * pos, phi_off, w, w, False)["settle_time_s"] is None
 
 
 def _s(rate: float, settle: float | None) -> dict[str, Any]:
@@ -26,29 +54,90 @@ def _s(rate: float, settle: float | None) -> dict[str, Any]:
     (_s(0.5, 5.0), _s(1.0, 20.0), False),    # faster but fails more often
     (_s(1.0, 118.6), _s(1.0, 28.3), False),  # the Sec. 4.1 defaults' settle times
     (_s(0.5, 30.0), _s(0.0, None), True),    # the baseline never settles
+    (_s(0.0, None), _s(0.0, None), False),   # nobody settles
 ])
 def test_verdict_follows_the_stated_rule(aware: dict[str, Any], base: dict[str, Any],
                                          worth: bool) -> None:
     v = compare.verdicts({"r": {compare.SLIP_AWARE: aware, compare.BASELINE: base}})["r"]
     assert v["slip_aware_worth_it"] is worth
     assert v["median_settle_s"][compare.SLIP_AWARE] == aware["median_settle_s"]
-    # the rule recomputed from the recorded numbers gives the recorded verdict
-    a, b = v["median_settle_s"][compare.SLIP_AWARE], v["median_settle_s"][compare.BASELINE]
+    assert recompute(v) is worth
+
+
+def recompute(v: dict[str, Any]) -> bool:
+    """The rule recomputed from the recorded numbers of one verdict."""
+    (law, a), = ((k, x) for k, x in v["median_settle_s"].items() if k != compare.BASELINE)
+    b = v["median_settle_s"][compare.BASELINE]
     faster = (b is None and a is not None) or (
         a is not None and b is not None and a <= compare.SPEEDUP_RULE * b)
     rates = v["success_rate"]
-    assert v["slip_aware_worth_it"] is (rates[compare.SLIP_AWARE] >= rates[compare.BASELINE]
-                                        and faster)
+    return bool(rates[law] >= rates[compare.BASELINE] and faster)
 
 
-def test_report_section_renders_every_regime_and_verdict() -> None:
+def test_every_slip_aware_law_gets_its_own_verdict() -> None:
+    summ = {compare.SLIP_AWARE: _s(1.0, 30.0), compare.BASELINE: _s(1.0, 20.0),
+            "nmpc": _s(1.0, 5.0)}
+    v = compare.verdicts({"r": summ}, [compare.SLIP_AWARE, "nmpc"])["r"]
+    assert v["slip_aware_worth_it"] is False  # the first law's verdict on top
+    assert v["by_law"]["nmpc"]["slip_aware_worth_it"] is True
+    assert all(recompute(x) is x["slip_aware_worth_it"] for x in v["by_law"].values())
+
+
+def test_contenders_are_pluggable() -> None:
+    cons = compare.contenders()
+    assert {compare.SLIP_AWARE, compare.BASELINE} <= set(cons)
+    assert cons[compare.SLIP_AWARE].slip_aware and not cons[compare.BASELINE].slip_aware
+    try:
+        import slipwmr.nmpc  # noqa: F401
+    except ImportError:
+        assert "nmpc" not in cons
+    else:
+        assert cons["nmpc"].slip_aware
+
+
+def test_tuning_picks_the_fastest_reliable_point_within_the_bound() -> None:
+    def fake(world: str, tasks: Any, gains: dict[str, float], t_final: float
+             ) -> list[dict[str, Any]]:
+        a, b = gains["a"], gains["b"]
+        return [{"success": a < 3, "settle_time_s": 10.0 / (a * b),
+                 "peak_wheel_speed_rad_s": 20.0 * a * b} for _ in tasks]
+
+    c = compare.Contender("fake", True, {"a": (1.0, 2.0, 3.0), "b": (1.0, 1.5)}, fake)
+    tuned = compare.tune(c, "ideal", [None, None], w_max=60.0, t_final=1.0)  # type: ignore[list-item]
+    assert tuned["gains"] == {"a": 2.0, "b": 1.5}  # a = 3 never succeeds; 2 x 1.5 = 60 fits
+    assert len(tuned["grid"]) == 6
+
+
+def _doc() -> dict[str, Any]:
     summ = {"success_rate": 1.0, "median_settle_s": 10.0, "median_settle_over_optimal": 5.0,
             "median_peak_wheel_speed_rad_s": 4.0, "median_energy_rad2_s": 30.0, "tasks": 2}
-    doc = {"world": "ideal", "bounds": {"w_max": 60.0}, "train": [1], "test": [1, 2],
-           "summary": {"nominal": {"corrected": summ, "baseline": summ}},
-           "verdicts": compare.verdicts({"nominal": {"corrected": summ, "baseline": summ}}),
-           "lower_bound_violations": []}
-    text, figs = compare.report_section(doc)
+    world = {"description": "d", "train": [1], "test": [1, 2], "optimal": [{"t_opt_s": 2.0}],
+             "contenders": {"corrected": {"gains": {}, "slip_aware": True},
+                            "baseline": {"gains": {}, "slip_aware": False}},
+             "summary": {"nominal": {"corrected": summ, "baseline": summ}},
+             "verdicts": compare.verdicts({"nominal": {"corrected": summ, "baseline": summ}}),
+             "lower_bound_violations": []}
+    return {"mode": "quick", "bounds": {"w_max": 60.0, "tau_max": 8.0},
+            "procedure": compare.PROCEDURE, "worlds": {"ideal": world, "robot": world}}
+
+
+def test_report_section_renders_every_world_regime_and_verdict(tmp_path: Any) -> None:
+    text, figs = compare.report_section(_doc())
     assert text.startswith("## Is slip-aware control worth it?")
-    assert "| nominal | corrected | 100% |" in text and "not worth it" in text
+    assert "### ideal world" in text and "### robot world" in text
+    assert "| nominal | corrected | 100% |" in text
+    assert "| ideal | nominal | corrected | 100% / 100% | 10 / 10 | no |" in text
     assert figs == []
+    _, figs = compare.report_section(_doc(), tmp_path / "c.png")
+    assert figs and (tmp_path / "c.png").stat().st_size > 0
+
+
+def test_robot_world_baseline_block_runs() -> None:
+    """The slip-ignorant law in the robot world (servo drive) parks from the Sec. 4.1 start."""
+    from slipwmr.params import Start
+
+    task = compare.Task(Start(), "nominal", "robot")
+    row, = compare._robot_rows(compare.BASELINE, [task], {}, 40.0)
+    assert not row["diverged"]
+    assert row["final_position_error_m"] < 0.05
+    assert 0 < row["peak_wheel_speed_rad_s"] < 60.0
