@@ -101,6 +101,10 @@ PARTS: list[Part] = [
          "Closed loops of the robot in an environment beyond the paper's scenarios."),
     Part("sweeps", "Sweeps at scale (ours)",
          "Many runs over parameter grids, stored and summarised."),
+    Part("comparison", "Is slip-aware control worth it? (ours, issue 16)",
+         "Each contender tuned on training tasks by one procedure, then run on disjoint test "
+         "tasks in the ideal and the robot world, against the optimal-control bound "
+         "(comparison/comparison.json); the verdicts are computed by the stated rule."),
     Part("other", "Other results", "Claims and figures that belong to no part above."),
 ]
 
@@ -121,6 +125,11 @@ class FigureInfo:
 
 
 CAPTIONS: dict[str, FigureInfo] = {
+    "compare": FigureInfo(
+        "The tuned comparison on the test tasks, per world and regime: (a) success rate, "
+        "(b) median settle time over the optimal-control time, (c) the map of where each "
+        "slip-aware law beats the slip-ignorant baseline by the verdict rule",
+        "the green cells of (c): the regimes where accounting for slip pays"),
     "fig02_traction": FigureInfo(
         "Tyre traction of the Magic Formula (Eq. 6) at μ = 0.7 and 0.3: (a) lateral force "
         "F3 against slip angle, (b) longitudinal force against slip ratio, peaks marked",
@@ -589,6 +598,52 @@ def robot_world_table(doc: Metrics) -> list[str]:
         lines.append(f"| {law} | {_fmt(rate['limit'])} | {_fmt(rate['bracket'][1])} | "
                      f"{_fmt(noise['limit'])} | {_fmt(noise['bracket'][1])} |")
     return lines
+
+
+def comparison_claims(doc: Metrics) -> list[Claim]:
+    """Issue-16 claims from ``comparison/comparison.json`` (:func:`slipwmr.compare.compare`).
+
+    One claim per world, regime and slip-aware law: ``holds`` iff the recorded verdict of
+    the rule is "worth it" (the rule's numbers are in the result), and one per world that
+    the optimal-control time is below every controller's settle time.
+    """
+    from slipwmr.compare import BASELINE, verdict_rows
+
+    fig = ("comparison/compare.png",)
+    rows: list[Claim] = []
+    for i, r in enumerate(verdict_rows(doc)):
+        sr, ms = r["success_rate"], r["median_settle_s"]
+        rows.append(Claim(
+            claim=f"(ours) Slip-aware control ({r['law']}) is worth it in the {r['world']} "
+                  f"world, regime {r['regime']}: success rate >= the slip-ignorant "
+                  "baseline's and median settle time <= 0.9 x the baseline's",
+            section="beyond the paper (issue 16)",
+            result=f"success {sr[r['law']]:.0%} vs {sr[BASELINE]:.0%}; median settle "
+                   f"{_fmt(ms[r['law']], ' s')} vs {_fmt(ms[BASELINE], ' s')} "
+                   f"({doc.get('mode', '?')} comparison)",
+            verdict=HOLDS if r["worth_it"] else FAILS,
+            evidence="comparison/comparison.json (tasks, split, gains, per-task metrics)",
+            part="comparison", figures=fig if i == 0 else ()))
+    for world, wd in doc["worlds"].items():
+        solved = [o for o in wd["optimal"] if o.get("t_opt_s") is not None]
+        bad = wd["lower_bound_violations"]
+        rows.append(Claim(
+            claim=f"(ours) The minimum-time parking optimum is a lower bound on every "
+                  f"contender's settle time in the {world} world",
+            section="beyond the paper (issue 16)",
+            result=f"bound solved for {len(solved)} of {len(wd['optimal'])} test tasks; "
+                   f"{len(bad)} settle time(s) below it",
+            verdict=HOLDS if solved and not bad else FAILS,
+            evidence="comparison/comparison.json (optimal, lower_bound_violations)",
+            part="comparison"))
+    return rows
+
+
+def comparison_table(doc: Metrics) -> list[str]:
+    """Markdown lines: the section "Is slip-aware control worth it?" (for ``extra_md``)."""
+    from slipwmr.compare import report_section
+
+    return report_section(doc)[0].splitlines()
 
 
 # --- layout -------------------------------------------------------------------------------

@@ -69,7 +69,8 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
     Args:
         out: the output folder.
         progress: where progress goes (default: stderr).
-        full: also run the regulation grid of 192 starts (about 30 s more on 2 cores).
+        full: also run the regulation grid of 192 starts, the sweeps and the tuned
+            comparison of issue 16 (``comparison/``).
     """
     with atomic_output_dir(out) as tmp:
         summary = _run_into(tmp, progress, full)
@@ -81,7 +82,7 @@ def run_reproduce(out: Path, progress: _Progress | None = None, full: bool = Fal
 def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, Any]:
     from slipwmr import regulation, turning
 
-    prog = progress or _Progress(7 if full else 6)
+    prog = progress or _Progress(8 if full else 6)
     prog.start("paper check (generated/paper_check.json)")
     items = paper_check()
     errata = [i for i in items if i["verdict"] != "holds"]
@@ -102,6 +103,12 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
 
         prog.start("sweeps (--full): regions of attraction, turning map, mismatch")
         sweeps = sweep_reproduce.reproduce_full(out / "sweeps", note)
+    comparison = None
+    if full:
+        from slipwmr import compare
+
+        prog.start("is slip-aware control worth it? (--full): the tuned comparison")
+        comparison = compare.reproduce(out / "comparison", note)
     prog.start("animations (slipwmr animate), one per scenario")
     animate.reproduce(out, reg["default_law"], note)
     prog.start("report")
@@ -110,10 +117,13 @@ def _run_into(out: Path, progress: _Progress | None, full: bool) -> dict[str, An
             *report.phase_claims(reg.get("long_run"), reg.get("small_heading")),
             *report.turning_claims(turn["main"], turn.get("grid"), turn.get("speed_law_paper")),
             *report.robot_world_claims(robot),
-            *(report.sweep_claims(sweeps) if sweeps is not None else [])]
+            *(report.sweep_claims(sweeps) if sweeps is not None else []),
+            *(report.comparison_claims(comparison) if comparison is not None else [])]
     figures = report.figure_files(out)
     md, page = report.write(out, rows, figures, errata,
-                            extra_md=lambda: report.robot_world_table(robot))
+                            extra_md=lambda: [*report.robot_world_table(robot), *(
+                                ["", *report.comparison_table(comparison)]
+                                if comparison is not None else [])])
     (out / "claims.json").write_text(json.dumps([r.__dict__ for r in rows], indent=2) + "\n")
     total = prog.finish()
     summary = {"report_md": str(md), "report_html": str(page), "figures": [str(f) for f in figures],
@@ -134,7 +144,8 @@ def add_parser(sub: Any) -> None:
                    help="also run the regulation grid of 192 starts (regulation/grid.json) and "
                         "the sweeps (sweeps/: regions of attraction of three laws on "
                         "25 x 25 x 8 poses, the 12 x 12 turning map, the +-40 %% mismatch "
-                        "sweeps; about an hour on 2 cores)")
+                        "sweeps; about an hour on 2 cores) and the tuned comparison of "
+                        "issue 16 (comparison/: 'slipwmr compare' in full)")
     p.set_defaults(func=run)
 
 

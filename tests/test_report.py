@@ -230,3 +230,53 @@ def test_reproduce_verdicts_are_recomputed_from_the_files(rep: Path) -> None:
     assert verdicts["The lateral-traction observer tracks the actual force"] == R.HOLDS
     assert (verdicts["The σ-process law drives the robot from [-2, -1, π/2] at rest to the "
                      "origin"] == R.CORRECTED)
+
+
+# --- issue 16: "Is slip-aware control worth it?" ----------------------------------------
+
+
+def _comparison_doc() -> dict[str, object]:
+    from slipwmr import compare
+
+    def s(rate: float, settle: float | None) -> dict[str, object]:
+        return {"success_rate": rate, "median_settle_s": settle, "tasks": 4,
+                "median_settle_over_optimal": None, "median_peak_wheel_speed_rad_s": 5.0,
+                "median_energy_rad2_s": 10.0}
+
+    summaries = {"ideal": {"nominal": {"corrected": s(1.0, 10.0), "baseline": s(1.0, 30.0)},
+                           "low": {"corrected": s(0.5, 10.0), "baseline": s(1.0, 30.0)}},
+                 "robot": {"nominal": {"corrected": s(0.0, None), "baseline": s(1.0, 40.0)}}}
+    worlds = {}
+    for w, summ in summaries.items():
+        worlds[w] = {"description": w, "train": [1], "test": [1, 2],
+                     "contenders": {"corrected": {"gains": {}, "slip_aware": True},
+                                    "baseline": {"gains": {}, "slip_aware": False}},
+                     "optimal": [{"t_opt_s": 1.3}, {"t_opt_s": None}],
+                     "lower_bound_violations": [] if w == "ideal" else [{"law": "baseline"}],
+                     "summary": summ, "verdicts": compare.verdicts(summ)}
+    return {"mode": "full", "bounds": {"w_max": 60.0, "tau_max": 8.0},
+            "procedure": compare.PROCEDURE, "worlds": worlds}
+
+
+def test_comparison_verdicts_follow_the_numbers() -> None:
+    from slipwmr import compare
+
+    doc = _comparison_doc()
+    rows = R.comparison_claims(doc)
+    worth = [r for r in rows if "worth it" in r.claim]
+    assert [r.verdict for r in worth] == [R.HOLDS, R.FAILS, R.FAILS]
+    assert {r.part for r in rows} == {"comparison"}
+    assert worth[0].figures == ("comparison/compare.png",)
+    # the verdict is recomputed from the recorded numbers by the stated rule
+    for v in compare.verdict_rows(doc):
+        a, b = v["median_settle_s"][v["law"]], v["median_settle_s"][compare.BASELINE]
+        faster = (b is None and a is not None) or (
+            a is not None and b is not None and a <= compare.SPEEDUP_RULE * b)
+        rate_ok = v["success_rate"][v["law"]] >= v["success_rate"][compare.BASELINE]
+        assert v["worth_it"] is (rate_ok and faster)
+    bound = [r for r in rows if "lower bound" in r.claim]
+    assert [r.verdict for r in bound] == [R.HOLDS, R.FAILS]  # the robot world's violation
+    table = "\n".join(R.comparison_table(doc))
+    assert table.startswith("## Is slip-aware control worth it?")
+    assert "| ideal | nominal | corrected | 100% / 100% | 10 / 30 | yes |" in table
+    assert "| robot | nominal | corrected | 0% / 100% | - / 40 | no |" in table
