@@ -438,12 +438,14 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             "median_energy_rad2_s": med("energy_rad2_s")}
 
 
-#: sizes per mode: training starts, test starts (per regime), horizon [s], OCP bounds
+#: sizes per mode: training starts and test starts per regime, horizon [s] (0: the ideal
+#: world's default), and for how many test starts per regime the optimal-control bound is
+#: solved (about a minute per solve on this machine; the rest are recorded as not computed)
 SIZES = {
-    "quick": {"ideal": {"train": 2, "test": 2, "t_final": 0.0},
-              "robot": {"train": 1, "test": 1, "t_final": 40.0}},
-    "full": {"ideal": {"train": 4, "test": 20, "t_final": 0.0},
-             "robot": {"train": 2, "test": 20, "t_final": 150.0}},
+    "quick": {"ideal": {"train": 2, "test": 2, "t_final": 0.0, "bounds": 0},
+              "robot": {"train": 1, "test": 1, "t_final": 40.0, "bounds": 0}},
+    "full": {"ideal": {"train": 4, "test": 20, "t_final": 0.0, "bounds": 3},
+             "robot": {"train": 2, "test": 20, "t_final": 150.0, "bounds": 3}},
 }
 
 
@@ -474,7 +476,7 @@ def optimal_bounds(test: Sequence[Task], bounds: Any, limit: int | None = None
         n = seen.get((t.world, t.regime), 0)
         seen[(t.world, t.regime)] = n + 1
         if limit is not None and n >= limit:
-            out[t.key()] = {"t_opt_s": None, "status": "not computed (quick)"}
+            out[t.key()] = {"t_opt_s": None, "status": "not computed"}
             continue
         try:
             r = parking(t.start, _bound_setup(t), bounds)
@@ -509,7 +511,7 @@ def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
         size = SIZES[mode][world]
         train, test = split(int(size["train"]), int(size["test"]), world)
         note(f"{world}: {len(train)} training, {len(test)} test tasks")
-        optimum = optimal_bounds(test, bounds, limit=0 if quick else None)
+        optimum = optimal_bounds(test, bounds, limit=int(size["bounds"]))
         wd: dict[str, Any] = {
             "description": ("design plant, continuous control" if world == "ideal" else
                             "full plant, 100 Hz sampled control, sensors, actuator limits"),

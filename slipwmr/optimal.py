@@ -4,15 +4,21 @@ Every problem is a CasADi ``Opti`` NLP solved by IPOPT (shipped with casadi) on 
 *emitted* plant functions (``generated/``, never retyped):
 
 * :func:`parking` — minimum-time parking from a start to the goal on the **design plant**
-  ``model_design_rhs`` (linear traction of Eq. 8 with both slips, wheel-speed inputs:
-  the plant the regulation laws run on in the ideal world), under the wheel-speed bound
-  ``|th_i'| <= w_max`` of the robot world's actuators (:class:`slipwmr.world.params.
-  Actuators`, 60 rad/s; the design plant has wheel-speed inputs, so no torque bound
-  applies to it). End condition: inside the controllers' settle tolerance
-  (``|p| <= 1 cm``, ``|phi| <= 0.01 rad``, :data:`slipwmr.regulation.SETTLE_POS_M`) and at
-  rest (``eta' = v1 = v2 = 0`` with the wheels stopped, an equilibrium of the plant), so
-  the robot stays there: the optimal time is a lower bound on every controller's settle
-  time from that start under the same bound.
+  ``model_design_rhs`` (linear traction of Eq. 8 with both slips: the plant the
+  regulation laws run on in the ideal world), under the robot world's actuator bounds
+  (:class:`slipwmr.world.params.Actuators`): the wheel speed ``|th_i'| <= w_max``
+  (60 rad/s) and the motor torque ``|I_w th_i'' + r F_i| <= tau_max`` (8 N m; Eq. 1b
+  with the design plant's longitudinal forces ``model_design_forces``). For the torque
+  bound the wheel speeds become states and their accelerations the piecewise-constant
+  inputs. Without it the optimum slammed the wheels and exploited the design plant's
+  unbounded low-speed slip forces (``F = alpha sr``, ``sr ~ r th'/eps_v`` at rest);
+  its replay missed the goal by 4.7 cm / 0.34 rad at the Sec. 4.1 start. End condition:
+  inside the controllers' settle tolerance (``|p| <= 1 cm``, ``|phi| <= 0.01 rad``,
+  :data:`slipwmr.regulation.SETTLE_POS_M`) and at rest (``eta' = v1 = v2 = 0`` with the
+  wheels stopped, an equilibrium of the plant), so the robot stays there: the optimal
+  time is a lower bound on the settle time of every controller that keeps the same
+  bounds from that start (as far as a local NLP optimum can say; the speed
+  regularisation it was solved at is recorded, ``eps_v_solved``).
 * :func:`steady_turn` — the steady-state optimum of turning on the **full plant**
   ``model_full_rhs`` (Magic Formula tyres, wheel spin, torque inputs): the smallest circle
   at a given speed of ``P_o`` among the plant's equilibria in the body frame, under
@@ -26,11 +32,13 @@ Discretisation: multiple shooting with piecewise-constant inputs on ``N`` interv
 length ``T/N`` (``T`` free). The plants are stiff near rest: the slip forces' rate is
 ``|beta| (2/eps_v) A`` ~ 3,300 1/s at ``eps_v = 1e-3`` (:func:`slipwmr.regulation.
 stiff_rate`), so an explicit RK4 interval would need ``h < 0.8 ms`` (thousands of
-intervals). Each interval is therefore integrated by one step of the L-stable 3-stage
-Radau IIA method (order 5), its stage equations being constraints of the NLP; the result
-is checked afterwards by replaying the optimal inputs interval by interval with CVODES
-(BDF, tolerances 1e-10) from each shooting node: ``replay_defect`` is the largest
-difference between that replay and the next node.
+intervals). Each interval is therefore integrated by ``substeps`` steps of the L-stable
+3-stage Radau IIA method (order 5), their stage equations being constraints of the NLP
+(the bounds hold at every stage point). The result is checked afterwards by replaying
+the optimal inputs with CVODES (BDF, tolerances 1e-10): ``replay_defect`` is the largest
+difference between the replay of one interval from its node and the next node;
+``open_loop_replay`` applies all inputs from the start in one go (the goal miss a robot
+would see), at the solved and at the plant's ``eps_v``.
 
 A failed or infeasible solve raises :class:`slipwmr.errors.OptimalControlError` with the
 solver's status; no number is returned from a failed solve.
@@ -216,17 +224,21 @@ def _solve(opti: Any, what: str) -> tuple[Any, dict[str, Any], float]:
     return sol, stats, wall
 
 
-def _replay(rhs: Any, p: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
-            u: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Per state, the largest |CVODES(x_k, u_k, h) - x_{k+1}| over the intervals (BDF)."""
+def _cvodes(f: Any, p: NDArray[np.float64], nx: int, nu: int) -> Any:
+    """``x(h)`` from ``x0`` under constant ``u`` for ``x' = f(x, u, p)``: CVODES (BDF, 1e-10)."""
     import casadi as ca
 
-    nx, nu = x.shape[1], u.shape[1]
-    xs, us, hs = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("h")
-    ode = hs * rhs(xs, us, p)
-    integ = ca.integrator("replay", "cvodes", {"x": xs, "p": ca.vertcat(us, hs), "ode": ode},
-                          0.0, 1.0, {"abstol": 1e-10, "reltol": 1e-10})
-    worst = np.zeros(nx)
+    xs, us, hs = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("h")
+    ode = hs * f(xs, us, p)
+    return ca.integrator("replay", "cvodes", {"x": xs, "p": ca.vertcat(us, hs), "ode": ode},
+                         0.0, 1.0, {"abstol": 1e-10, "reltol": 1e-10})
+
+
+def _replay(f: Any, p: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
+            u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per state, the largest |CVODES(x_k, u_k, h) - x_{k+1}| over the intervals (BDF)."""
+    integ = _cvodes(f, p, x.shape[1], u.shape[1])
+    worst = np.zeros(x.shape[1])
     for k in range(len(u)):
         end = np.asarray(integ(x0=x[k], p=np.concatenate([u[k], [t[k + 1] - t[k]]]))["xf"])
         worst = np.maximum(worst, np.abs(end.ravel() - x[k + 1]))
@@ -244,12 +256,34 @@ def design_params(setup: Setup) -> NDArray[np.float64]:
                   setup.traction)
 
 
-def _parking_nlp(rhs: Any, x0: NDArray[np.float64], n: int, substeps: int, bounds: Bounds,
-                 n_p: int) -> tuple[Any, Any, Any, Any, list[Any], Any]:
-    """The parking NLP on ``n`` intervals of ``substeps`` Radau IIA steps each."""
+def _augmented(rhs: Any, forces: Any) -> tuple[Any, Any]:
+    """The design plant with its wheel speeds as states: ``z = [x (6), th1', th2']``.
+
+    Returns ``f(z, a, p) -> z'`` (``a`` = wheel accelerations) and ``tau(z, a, p)``, the
+    motor torques ``I_w th_i'' + r F_i`` that drive the wheels (Eq. 1b with the design
+    plant's longitudinal forces ``F1, F2`` of ``model_design_forces``).
+    """
     import casadi as ca
 
-    nx, nu = 6, 2
+    z, a, p = ca.MX.sym("z", 8), ca.MX.sym("a", 2), ca.MX.sym("p", 9)
+    x, w = z[:6], z[6:]
+    fr = forces(x, w, p)
+    i_w, r = p[2], p[5]
+    f = ca.Function("design_aug", [z, a, p], [ca.vertcat(rhs(x, w, p), a)])
+    tau = ca.Function("design_tau", [z, a, p], [i_w * a + r * fr[:2]])
+    return f, tau
+
+
+def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int, substeps: int,
+                 bounds: Bounds, n_p: int) -> tuple[Any, Any, Any, Any, list[Any], Any]:
+    """The parking NLP on ``n`` intervals of ``substeps`` Radau IIA steps each.
+
+    The wheel-speed bound holds at every stage point (they include every node but the
+    first, where the wheels are at rest), the torque bound at every stage point and node.
+    """
+    import casadi as ca
+
+    nx, nu = 8, 2
     opti = ca.Opti()
     big_t = opti.variable()
     xn = opti.variable(nx, n + 1)
@@ -257,41 +291,51 @@ def _parking_nlp(rhs: Any, x0: NDArray[np.float64], n: int, substeps: int, bound
     pp = opti.parameter(n_p)
     stages = []
     for k in range(n):
-        end, xs = _shoot(opti, lambda x, u: rhs(x, u, pp), xn[:, k], un[:, k], big_t / n, nx,
+        end, xs = _shoot(opti, lambda x, u: f(x, u, pp), xn[:, k], un[:, k], big_t / n, nx,
                          substeps)
         stages.append(xs)
         opti.subject_to(xn[:, k + 1] == end)
-    opti.subject_to(xn[:, 0] == x0)
-    opti.subject_to(opti.bounded(-bounds.w_max, ca.vec(un), bounds.w_max))
+        for j in range(xs.shape[1]):
+            opti.subject_to(opti.bounded(-bounds.tau_max, tau(xs[:, j], un[:, k], pp),
+                                         bounds.tau_max))
+            opti.subject_to(opti.bounded(-bounds.w_max, xs[6:, j], bounds.w_max))
+        opti.subject_to(opti.bounded(-bounds.tau_max, tau(xn[:, k], un[:, k], pp),
+                                     bounds.tau_max))
+    opti.subject_to(xn[:6, 0] == x0)
+    opti.subject_to(xn[6:, 0] == 0)  # at rest: the wheels too
     opti.subject_to(xn[0, n] ** 2 + xn[1, n] ** 2 <= SETTLE_POS_M ** 2)
     opti.subject_to(opti.bounded(-SETTLE_PHI_RAD, xn[2, n], SETTLE_PHI_RAD))
-    opti.subject_to(xn[3:, n] == 0)  # at rest: with the wheels stopped, an equilibrium
+    opti.subject_to(xn[3:, n] == 0)  # at rest with the wheels stopped: an equilibrium
     opti.subject_to(opti.bounded(0.05, big_t, 120.0))
-    # objective: T, plus a tiny input-smoothness term against the chattering of singular
-    # arcs (weight 1e-7 s per (rad/s)^2: below 1e-3 s on the optimum)
-    opti.minimize(big_t + 1e-7 * ca.sumsqr(un[:, 1:] - un[:, :-1]))
+    # objective: T, plus a tiny smoothness term on the wheel accelerations against the
+    # chattering of singular arcs (weight 1e-10 s per (rad/s^2)^2)
+    opti.minimize(big_t + 1e-10 * ca.sumsqr(un[:, 1:] - un[:, :-1]))
     return opti, big_t, xn, un, stages, pp
 
 
 def parking(start: Start | None = None, setup: Setup | None = None,
-            bounds: Bounds | None = None, n_intervals: int = 16,
-            t_guess: float | None = None, substeps: int = 8, max_iter: int = 300
+            bounds: Bounds | None = None, n_intervals: int = 32,
+            t_guess: float | None = None, substeps: int = 2, max_iter: int = 600
             ) -> OcpResult:
     """Minimum-time parking on the design plant (see the module notes).
 
+    The wheel speeds are states and their accelerations the (piecewise-constant) inputs,
+    so that the torque bound ``|I_w th_i'' + r F_i| <= tau_max`` of the robot world's
+    motors applies (without it the optimum slams the wheels and exploits the design
+    plant's unbounded low-speed slip forces, ``F = alpha sr`` with ``sr ~ r th'/eps_v``
+    at rest: measured replay defect 4.7 cm / 0.34 rad at the Sec. 4.1 start).
+
     Stage 1: one Radau step per interval at ``eps_v = 0.1`` m/s from a pure-rolling
-    initial guess. Stage 2: ``substeps`` Radau steps per interval (one step per interval
-    lets the optimiser exploit the step's error at the input switches: measured replay
-    defect 4.7 m/s at the Sec. 4.1 start), continued along :data:`EPS_LADDER` down to the
-    plant's ``eps_v``, each solve warm-started from the last. If a rung fails after at
-    least one succeeded, the result is the last success and says so
-    (``extra["eps_v_solved"]``, ``extra["plant_eps_v_reached"]``); if the first fails,
-    :class:`OptimalControlError`.
+    initial guess. Stage 2: ``substeps`` Radau steps per interval, continued along
+    :data:`EPS_LADDER` down to the plant's ``eps_v``, each solve warm-started from the
+    last. If a rung fails after at least one succeeded, the result is the last success and
+    says so (``extra["eps_v_solved"]``, ``extra["plant_eps_v_reached"]``); if the first
+    fails, :class:`OptimalControlError`.
 
     Args:
         start: the start pose at rest (default the Sec. 4.1 one).
         setup: robot and traction (default Sec. 4.1).
-        bounds: wheel-speed bound (default the robot world's).
+        bounds: wheel-speed and torque bounds (default the robot world's).
         n_intervals: shooting intervals ``N``.
         t_guess: initial guess of ``T`` (default: the pure-rolling path at 60 % speed).
         substeps: Radau steps per interval in stage 2.
@@ -313,13 +357,14 @@ def parking(start: Start | None = None, setup: Setup | None = None,
             "must be an integer >= 1")
     rhs = gen.load("model_design_rhs")
     info = gen.describe("model_design_rhs")
+    f, tau = _augmented(rhs, gen.load("model_design_forces"))
     p = design_params(setup)
     x0 = start.state()
     nu, n = 2, n_intervals
     rb = setup.robot
     what = f"parking from ({fmt(start.x0)}, {fmt(start.y0)}, {fmt(start.phi0)})"
 
-    opti, big_t, xn, un, stages, pp = _parking_nlp(rhs, x0, n, 1, bounds, len(p))
+    opti, big_t, xn, un, stages, pp = _parking_nlp(f, tau, x0, n, 1, bounds, len(p))
     guess, ug, t0 = _kinematic_guess(x0, n, rb, rb.r * bounds.w_max, t_guess)
     opti.set_initial(xn, guess)
     for k, xs in enumerate(stages):
@@ -339,13 +384,14 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     opti.set_value(pp, with_eps(ladder[0]))
     sol, stats, wall = _solve(opti, f"{what} (stage 1, eps_v = {fmt(ladder[0])})")
     iters = int(stats["iter_count"])
-    o2, t2, x2, u2, st2, pp2 = _parking_nlp(rhs, x0, n, substeps, bounds, len(p))
+    o2, t2, x2, u2, st2, pp2 = _parking_nlp(f, tau, x0, n, substeps, bounds, len(p))
     x1 = np.asarray(sol.value(xn))
     o2.set_initial(t2, sol.value(big_t))
     o2.set_initial(x2, x1)
     o2.set_initial(u2, sol.value(un))
-    for k, xs in enumerate(st2):
-        o2.set_initial(xs, np.repeat(x1[:, k + 1:k + 2], 3 * substeps, axis=1))
+    frac = np.linspace(0.0, 1.0, 3 * substeps + 1)[1:]
+    for k, xs in enumerate(st2):  # the stage points on the chord between the nodes
+        o2.set_initial(xs, x1[:, k:k + 1] + np.outer(x1[:, k + 1] - x1[:, k], frac))
     solved: list[dict[str, Any]] = []
     best = None
     for eps in ladder:
@@ -370,26 +416,56 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     x = np.asarray(sol.value(x2)).T
     u = np.asarray(sol.value(u2)).T.reshape(n, nu)
     t = np.linspace(0.0, t_opt, n + 1)
-    defects = _replay(rhs, with_eps(eps_solved), t, x, u)
-    defect = float(np.max(defects))
-    wheel = float(np.max(np.abs(u)))
+    pe = with_eps(eps_solved)
+    defects = _replay(f, pe, t, x, u)
+    end = _replay_open_loop(f, pe, t, x[0], u)
+    torques = np.array([np.asarray(tau(x[k], u[k], pe)).ravel() for k in range(n)])
+    labels = (*info.input("x").labels, *info.input("u").labels)
     return OcpResult("parking", "model_design_rhs", str(stats["return_status"]),
-                     iters, wall, t_opt, t, x, u,
-                     tuple(info.input("x").labels), tuple(info.input("u").labels), bounds,
-                     defect, {"start": asdict(start),
-                              "peak_wheel_speed_rad_s": wheel,
-                              "substeps": substeps, "eps_v_plant": eps_plant,
-                              "eps_v_solved": eps_solved,
-                              "plant_eps_v_reached": eps_solved == eps_plant,
-                              "continuation": solved,
-                              "replay_defect_per_state": dict(zip(info.input("x").labels,
-                                                                  defects.tolist(),
-                                                                  strict=True)),
-                              "final_position_error_m": float(math.hypot(x[-1, 0], x[-1, 1])),
-                              "final_heading_error_rad": float(abs(x[-1, 2])),
-                              "tolerance": {"position_m": SETTLE_POS_M,
-                                            "heading_rad": SETTLE_PHI_RAD,
-                                            "at_rest": True}})
+                     iters, wall, t_opt, t, x, u, labels, ("th1_ddot", "th2_ddot"), bounds,
+                     float(np.max(defects)),
+                     {"start": asdict(start),
+                      "peak_wheel_speed_rad_s": float(np.max(np.abs(x[:, 6:]))),
+                      "peak_node_torque_N_m": float(np.max(np.abs(torques))),
+                      "substeps": substeps, "eps_v_plant": eps_plant,
+                      "eps_v_solved": eps_solved,
+                      "plant_eps_v_reached": eps_solved == eps_plant,
+                      "continuation": solved,
+                      "replay_defect_per_state": dict(zip(labels, defects.tolist(),
+                                                          strict=True)),
+                      "open_loop_replay": {
+                          "eps_v": eps_solved,
+                          "final_position_error_m": float(math.hypot(end[0], end[1])),
+                          "final_heading_error_rad": float(abs(end[2])),
+                          "defect_position_m": float(math.hypot(end[0] - x[-1, 0],
+                                                                end[1] - x[-1, 1])),
+                          "defect_heading_rad": float(abs(end[2] - x[-1, 2])),
+                          "final_state": dict(zip(labels, end.tolist(), strict=True))},
+                      "open_loop_replay_plant_eps": _pose_miss(
+                          _replay_open_loop(f, p, t, x[0], u), x[-1]),
+                      "final_position_error_m": float(math.hypot(x[-1, 0], x[-1, 1])),
+                      "final_heading_error_rad": float(abs(x[-1, 2])),
+                      "tolerance": {"position_m": SETTLE_POS_M,
+                                    "heading_rad": SETTLE_PHI_RAD,
+                                    "at_rest": True}})
+
+
+def _pose_miss(end: NDArray[np.float64], node: NDArray[np.float64]) -> dict[str, float]:
+    """Final pose error of a replay, absolute and against the optimum's last node."""
+    return {"final_position_error_m": float(math.hypot(end[0], end[1])),
+            "final_heading_error_rad": float(abs(end[2])),
+            "defect_position_m": float(math.hypot(end[0] - node[0], end[1] - node[1])),
+            "defect_heading_rad": float(abs(end[2] - node[2]))}
+
+
+def _replay_open_loop(f: Any, p: NDArray[np.float64], t: NDArray[np.float64],
+                      z0: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The optimal inputs applied open loop from the start (CVODES): the final state."""
+    integ = _cvodes(f, p, len(z0), u.shape[1])
+    z = np.asarray(z0, dtype=float)
+    for k in range(len(u)):
+        z = np.asarray(integ(x0=z, p=np.concatenate([u[k], [t[k + 1] - t[k]]]))["xf"]).ravel()
+    return z
 
 
 def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: float,
@@ -397,8 +473,9 @@ def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: fl
                                                      float]:
     """A pure-rolling path at 60 % of the bound: turn to the goal, drive, turn to 0.
 
-    Returns node states ``(6, n+1)``, inputs ``(2, n)`` and ``T``: consistent with the
-    kinematics (Eq. 9), so the slip states start near their quasi-steady values.
+    Returns node states ``(8, n+1)`` (the design state and the wheel speeds), wheel
+    accelerations ``(2, n)`` and ``T``: consistent with the kinematics (Eq. 9), so the
+    slip states start near their quasi-steady values.
     """
     v = 0.6 * v_max
     w = v / rb.b
@@ -432,7 +509,9 @@ def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: fl
         us[:, k] = [v1 / rb.r, v2 / rb.r]
     xs[3:, -1] = 0.0
     us[:, -1] = 0.0
-    return xs, us, big_t
+    # wheel speeds as states (node k carries the speed of interval k), accelerations between
+    wheels = np.concatenate([np.zeros((2, 1)), us[:, 1:], np.zeros((2, 1))], axis=1)
+    return np.vstack([xs, wheels]), np.diff(wheels, axis=1) / h, big_t
 
 
 def start_set(n: int = 20, seed: int = 16, half_width: float = 2.0) -> list[Start]:
@@ -531,7 +610,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--y0", type=float, default=d.y0)
     p.add_argument("--phi0", type=float, default=d.phi0)
     p.add_argument("--params", default=None, help="TOML parameter file ([robot], [traction])")
-    p.add_argument("--intervals", type=int, default=16, help="shooting intervals N")
+    p.add_argument("--intervals", type=int, default=32, help="shooting intervals N")
     p.add_argument("--w-max", type=float, default=None, help="wheel-speed bound [rad/s]")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=run)

@@ -69,7 +69,7 @@ def test_parking_from_the_sec41_start_is_a_lower_bound(sec41: optimal.OcpResult)
     assert math.hypot(r.x[-1, 0], r.x[-1, 1]) <= optimal.SETTLE_POS_M + 1e-6
     assert abs(r.x[-1, 2]) <= optimal.SETTLE_PHI_RAD + 1e-6
     assert np.max(np.abs(r.x[-1, 3:])) < 1e-6  # at rest
-    assert np.max(np.abs(r.u)) <= r.bounds.w_max + 1e-6
+    assert np.max(np.abs(r.x[:, 6:])) <= r.bounds.w_max + 1e-6
     assert r.extra["eps_v_solved"] >= r.extra["eps_v_plant"]
     assert r.extra["plant_eps_v_reached"] is (r.extra["eps_v_solved"] == r.extra["eps_v_plant"])
     for law in ("corrected", "baseline"):
@@ -79,13 +79,27 @@ def test_parking_from_the_sec41_start_is_a_lower_bound(sec41: optimal.OcpResult)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 16, known defect: the optimum slams the wheels "
-                   "and exploits the design plant's unbounded low-speed slip forces; 8 Radau "
-                   "steps per interval do not resolve those transients (measured pose defect "
-                   "4.7 cm / 0.34 rad at the Sec. 4.1 start)")
 def test_parking_discretisation_is_accurate(sec41: optimal.OcpResult) -> None:
+    """The replay defect of the first version (4.7 cm / 0.34 rad) is gone with the torque
+    bound: each interval replayed by CVODES lands within 1 mm / 1 mrad of the next node
+    (measured 0.08 mm / 0.37 mrad), and the whole input sequence applied open loop from
+    the start within 1 cm / 0.01 rad of the optimum's end (the robot's view of it)."""
     d = sec41.extra["replay_defect_per_state"]
     assert max(d["x0"], d["y0"]) < 1e-3 and d["phi"] < 1e-3
+    ol = sec41.extra["open_loop_replay"]
+    assert ol["defect_position_m"] <= 0.01 and ol["defect_heading_rad"] <= 0.01
+
+
+@pytest.mark.slow
+def test_parking_keeps_the_torque_and_wheel_speed_bounds(sec41: optimal.OcpResult) -> None:
+    r = sec41
+    assert r.labels_x[6:] == ("th1_dot", "th2_dot")  # the wheel speeds are states
+    assert np.max(np.abs(r.x[:, 6:])) <= r.bounds.w_max + 1e-6
+    assert r.extra["peak_node_torque_N_m"] <= r.bounds.tau_max + 1e-6
+    assert np.all(r.x[0, 6:] == 0) or np.max(np.abs(r.x[0, 6:])) < 1e-9  # starts at rest
+    # the torque bound binds: the optimum is not the wheel-slamming one of the first version
+    assert r.extra["peak_node_torque_N_m"] > 0.9 * r.bounds.tau_max
+    assert r.t_opt_s > 0.5
 
 
 def test_cli_refuses_bad_input_and_writes_nothing(tmp_path: Any) -> None:
