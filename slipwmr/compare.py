@@ -310,20 +310,29 @@ def _nmpc_module() -> Any:
 def _nmpc_rows(world: str, task_list: Sequence[Task], gains: Mapping[str, float],
                t_final: float) -> list[dict[str, Any]]:
     """``slipwmr.nmpc.nmpc_regulate`` on each task (its own metrics, mapped to ours)."""
+    import inspect
+
     nmpc = _nmpc_module()
     assert nmpc is not None
+    takes_cfg = "robot_cfg" in inspect.signature(nmpc.nmpc_regulate).parameters
     rows = []
     for task in task_list:
         setup = Setup(traction=REGIMES["ideal"][task.regime]) if world == "ideal" else None
+        kw: dict[str, Any] = {}
+        if world == "robot" and takes_cfg:  # the regime's tyre reaches the NMPC's plant
+            kw["robot_cfg"] = _robot_cfg(task.regime, t_final, "torque")
         m = nmpc.nmpc_regulate(task.start, setup, world=world, gains=dict(gains),
-                               t_final=t_final)
+                               t_final=t_final or Setup().sim.t_final, **kw)
         ok = bool(m.get("success"))
         rows.append({"success": ok, "settle_time_s": m.get("settle_time_s") if ok else None,
                      "peak_wheel_speed_rad_s": m.get("peak_wheel_speed_rad_s"),
                      "energy_rad2_s": m.get("energy"),
                      "final_position_error_m": m.get("final_pos_err_m"),
                      "final_heading_error_rad": m.get("final_phi_err_rad"),
-                     "solve_time_p99_s": m.get("solve_time_p99_s")})
+                     "solve_time_p99_s": m.get("solve_time_p99_s"),
+                     # without a robot_cfg argument the NMPC runs the robot world's default
+                     # tyre whatever the regime: recorded, so a reader can discount it
+                     "regime_applied": world == "ideal" or takes_cfg})
     return rows
 
 

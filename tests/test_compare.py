@@ -95,6 +95,38 @@ def test_contenders_are_pluggable() -> None:
         assert cons["nmpc"].slip_aware
 
 
+def test_an_nmpc_with_the_agreed_signature_plugs_in(monkeypatch: Any) -> None:
+    """A stand-in ``slipwmr.nmpc`` with the agreed signature joins and is mapped."""
+    import sys
+    import types
+
+    calls: list[dict[str, Any]] = []
+
+    def nmpc_regulate(start: Any, setup: Any = None, *, world: str = "ideal",
+                      gains: Any = None, t_final: float = 60.0, rate_hz: float = 20.0
+                      ) -> dict[str, Any]:
+        calls.append({"world": world, "gains": gains, "t_final": t_final, "setup": setup})
+        return {"success": True, "settle_time_s": 3.0, "final_pos_err_m": 1e-3,
+                "final_phi_err_rad": 1e-3, "peak_wheel_speed_rad_s": 9.0, "energy": 12.0,
+                "solve_time_p99_s": 0.01}
+
+    fake = types.ModuleType("slipwmr.nmpc")
+    fake.nmpc_regulate = nmpc_regulate  # type: ignore[attr-defined]
+    fake.NMPC_GRID = {"q": (1.0, 2.0, 3.0), "r": (0.1, 0.2, 0.3)}  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "slipwmr.nmpc", fake)
+    c = compare.contenders()["nmpc"]
+    assert c.slip_aware and dict(c.grid) == fake.NMPC_GRID  # type: ignore[attr-defined]
+    train, _ = compare.split(1, 1)
+    tuned = compare.tune(c, "ideal", train, 60.0, 0.0)
+    assert len(tuned["grid"]) == 9 and tuned["grid"][0]["success_rate"] == 1.0
+    row = c.run("robot", [compare.Task(train[0].start, "nominal", "robot")],
+                tuned["gains"], 150.0)[0]
+    assert row["settle_time_s"] == 3.0 and row["energy_rad2_s"] == 12.0
+    assert row["regime_applied"] is False  # no robot_cfg argument in the agreed signature
+    assert calls[0]["setup"] is not None and calls[0]["t_final"] > 0
+    assert calls[-1]["world"] == "robot" and calls[-1]["t_final"] == 150.0
+
+
 def test_tuning_picks_the_fastest_reliable_point_within_the_bound() -> None:
     def fake(world: str, tasks: Any, gains: dict[str, float], t_final: float
              ) -> list[dict[str, Any]]:
@@ -141,3 +173,34 @@ def test_robot_world_baseline_block_runs() -> None:
     assert not row["diverged"]
     assert row["final_position_error_m"] < 0.05
     assert 0 < row["peak_wheel_speed_rad_s"] < 60.0
+
+
+@pytest.mark.slow
+def test_quick_comparison_end_to_end(tmp_path: Any) -> None:
+    """``slipwmr compare --quick``: both worlds, disjoint split, verdicts from the numbers."""
+    import json
+
+    from slipwmr.cli import main
+
+    out = tmp_path / "c"
+    assert main(["compare", "--quick", "--out", str(out)]) == 0
+    doc = json.loads((out / "comparison.json").read_text())
+    assert set(doc["worlds"]) == set(compare.WORLD_NAMES)
+    for wd in doc["worlds"].values():
+        key = [(t["start"]["x0"], t["start"]["y0"], t["start"]["phi0"], t["regime"])
+               for t in wd["test"]]
+        assert not set(key) & {(t["start"]["x0"], t["start"]["y0"], t["start"]["phi0"],
+                                t["regime"]) for t in wd["train"]}
+        for reg, v in wd["verdicts"].items():
+            for law, lv in v["by_law"].items():
+                s, b = wd["summary"][reg][law], wd["summary"][reg][compare.BASELINE]
+                assert lv["success_rate"] == {law: s["success_rate"],
+                                              compare.BASELINE: b["success_rate"]}
+                assert recompute(lv) is lv["slip_aware_worth_it"]
+        for law, c in wd["contenders"].items():  # per-task rows behind every summary
+            for reg, by_law in wd["summary"].items():
+                rows = [r for r in c["test"] if r["task"]["regime"] == reg]
+                assert by_law[law]["success_rate"] == sum(r["success"] for r in rows) / len(rows)
+    text = (out / "section.md").read_text()
+    assert text.startswith("## Is slip-aware control worth it?")
+    assert (out / "compare.png").stat().st_size > 0
