@@ -131,8 +131,14 @@ def split(n_train: int, n_test: int, world: str = "ideal",
 
 def row_metrics(t: np.ndarray, x0: np.ndarray, y0: np.ndarray, phi: np.ndarray,
                 w1: np.ndarray, w2: np.ndarray, diverged: bool) -> dict[str, Any]:
-    """Success, settle time, peak wheel speed and energy of one recorded run."""
+    """Success, settle time, peak wheel speed and energy of one recorded run.
+
+    The heading error is ``phi`` wrapped to ``(-pi, pi]``: a robot parked at
+    ``phi = 2 pi`` faces the goal's way (the pure-rolling baseline ends there from some
+    starts; unwrapped, it counted as a failure).
+    """
     pos = np.hypot(x0, y0)
+    phi = np.arctan2(np.sin(phi), np.cos(phi))
     inside = (pos < SETTLE_POS_M) & (np.abs(phi) < SETTLE_PHI_RAD)
     settle = None
     if inside.size and inside[-1] and not diverged:
@@ -453,8 +459,8 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 SIZES = {
     "quick": {"ideal": {"train": 2, "test": 2, "t_final": 0.0, "bounds": 0},
               "robot": {"train": 1, "test": 1, "t_final": 40.0, "bounds": 0}},
-    "full": {"ideal": {"train": 4, "test": 20, "t_final": 0.0, "bounds": 3},
-             "robot": {"train": 2, "test": 20, "t_final": 150.0, "bounds": 3}},
+    "full": {"ideal": {"train": 4, "test": 20, "t_final": 0.0, "bounds": 2},
+             "robot": {"train": 2, "test": 20, "t_final": 150.0, "bounds": 2}},
 }
 
 

@@ -49,7 +49,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,6 +78,10 @@ EPS_LADDER = (0.1, 0.03, 0.01, 3e-3)
 #: the first rung (which must succeed) gets this many times the iteration budget
 FIRST_RUNG_FACTOR = 5
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: mesh refinement: per-interval replay miss [state units] above which an interval's
+#: Radau steps are multiplied by REFINE_FACTOR
+REFINE_TOL = 1e-3
+REFINE_FACTOR = 4
 
 
 @dataclass(frozen=True)
@@ -237,12 +241,18 @@ def _cvodes(f: Any, p: NDArray[np.float64], nx: int, nu: int) -> Any:
 def _replay(f: Any, p: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
             u: NDArray[np.float64]) -> NDArray[np.float64]:
     """Per state, the largest |CVODES(x_k, u_k, h) - x_{k+1}| over the intervals (BDF)."""
+    return np.max(_interval_defects(f, p, t, x, u), axis=0)
+
+
+def _interval_defects(f: Any, p: NDArray[np.float64], t: NDArray[np.float64],
+                      x: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``|CVODES(x_k, u_k, h) - x_{k+1}|`` per interval and state ``(N, nx)``."""
     integ = _cvodes(f, p, x.shape[1], u.shape[1])
-    worst = np.zeros(x.shape[1])
+    out = np.zeros((len(u), x.shape[1]))
     for k in range(len(u)):
         end = np.asarray(integ(x0=x[k], p=np.concatenate([u[k], [t[k + 1] - t[k]]]))["xf"])
-        worst = np.maximum(worst, np.abs(end.ravel() - x[k + 1]))
-    return worst
+        out[k] = np.abs(end.ravel() - x[k + 1])
+    return out
 
 
 # --- parking ---------------------------------------------------------------------------
@@ -274,8 +284,9 @@ def _augmented(rhs: Any, forces: Any) -> tuple[Any, Any]:
     return f, tau
 
 
-def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int, substeps: int,
-                 bounds: Bounds, n_p: int) -> tuple[Any, Any, Any, Any, list[Any], Any]:
+def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int,
+                 substeps: int | Sequence[int], bounds: Bounds, n_p: int
+                 ) -> tuple[Any, Any, Any, Any, list[Any], Any]:
     """The parking NLP on ``n`` intervals of ``substeps`` Radau IIA steps each.
 
     The wheel-speed bound holds at every stage point (they include every node but the
@@ -290,9 +301,10 @@ def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int, substeps: in
     un = opti.variable(nu, n)
     pp = opti.parameter(n_p)
     stages = []
+    subs = [substeps] * n if isinstance(substeps, int) else list(substeps)
     for k in range(n):
         end, xs = _shoot(opti, lambda x, u: f(x, u, pp), xn[:, k], un[:, k], big_t / n, nx,
-                         substeps)
+                         subs[k])
         stages.append(xs)
         opti.subject_to(xn[:, k + 1] == end)
         for j in range(xs.shape[1]):
@@ -315,8 +327,8 @@ def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int, substeps: in
 
 def parking(start: Start | None = None, setup: Setup | None = None,
             bounds: Bounds | None = None, n_intervals: int = 32,
-            t_guess: float | None = None, substeps: int = 2, max_iter: int = 600
-            ) -> OcpResult:
+            t_guess: float | None = None, substeps: int = 2, max_iter: int = 600,
+            refine: int = 0) -> OcpResult:
     """Minimum-time parking on the design plant (see the module notes).
 
     The wheel speeds are states and their accelerations the (piecewise-constant) inputs,
@@ -340,7 +352,11 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         t_guess: initial guess of ``T`` (default: the pure-rolling path at 60 % speed).
         substeps: Radau steps per interval in stage 2.
         max_iter: IPOPT iteration limit per rung of the continuation (the first rung,
-            stages 1 and 2, gets :data:`FIRST_RUNG_FACTOR` times it).
+            stages 1 and 2, and each refinement get :data:`FIRST_RUNG_FACTOR` times it).
+        refine: rounds of mesh refinement after the continuation (intervals whose CVODES
+            replay misses the next node by more than :data:`REFINE_TOL` get
+            :data:`REFINE_FACTOR` times the Radau steps, re-solved warm-started; a failed
+            refinement keeps the last solution and says so in ``extra["refinements"]``).
 
     Raises:
         InvalidParameterError: ``n_intervals < 4`` or ``substeps < 1``.
@@ -417,6 +433,40 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     u = np.asarray(sol.value(u2)).T.reshape(n, nu)
     t = np.linspace(0.0, t_opt, n + 1)
     pe = with_eps(eps_solved)
+    # mesh refinement: an interval whose replay misses its next node by more than
+    # REFINE_TOL in any state (a wheel's ground speed crossing zero inside it, where the
+    # slip force spikes between stage points) gets REFINE_FACTOR times the Radau steps
+    subs = [substeps] * n
+    refinements: list[dict[str, Any]] = []
+    for _ in range(refine):
+        per = _interval_defects(f, pe, t, x, u)
+        bad = [k for k in range(n) if np.max(per[k, :6]) > REFINE_TOL]
+        if not bad:
+            break
+        subs = [s * REFINE_FACTOR if k in bad else s for k, s in enumerate(subs)]
+        o3, t3, x3, u3, st3, pp3 = _parking_nlp(f, tau, x0, n, subs, bounds, len(p))
+        o3.set_initial(t3, t_opt)
+        o3.set_initial(x3, x.T)
+        o3.set_initial(u3, u.T)
+        for k, xs in enumerate(st3):
+            fr = np.linspace(0.0, 1.0, 3 * subs[k] + 1)[1:]
+            o3.set_initial(xs, x[k][:, None] + np.outer(x[k + 1] - x[k], fr))
+        o3.set_value(pp3, pe)
+        o3.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
+        try:
+            sol3, st, w = _solve(o3, f"{what} (refined, eps_v = {fmt(eps_solved)})")
+        except OptimalControlError as exc:
+            refinements.append({"intervals": bad, "status": exc.status})
+            break
+        wall += w
+        iters += int(st["iter_count"])
+        stats = st
+        t_opt = float(sol3.value(t3))
+        x = np.asarray(sol3.value(x3)).T
+        u = np.asarray(sol3.value(u3)).T.reshape(n, nu)
+        t = np.linspace(0.0, t_opt, n + 1)
+        refinements.append({"intervals": bad, "status": str(st["return_status"]),
+                            "t_opt_s": t_opt, "iterations": int(st["iter_count"])})
     defects = _replay(f, pe, t, x, u)
     end = _replay_open_loop(f, pe, t, x[0], u)
     torques = np.array([np.asarray(tau(x[k], u[k], pe)).ravel() for k in range(n)])
@@ -427,7 +477,8 @@ def parking(start: Start | None = None, setup: Setup | None = None,
                      {"start": asdict(start),
                       "peak_wheel_speed_rad_s": float(np.max(np.abs(x[:, 6:]))),
                       "peak_node_torque_N_m": float(np.max(np.abs(torques))),
-                      "substeps": substeps, "eps_v_plant": eps_plant,
+                      "substeps": substeps, "substeps_per_interval": subs,
+                      "refinements": refinements, "eps_v_plant": eps_plant,
                       "eps_v_solved": eps_solved,
                       "plant_eps_v_reached": eps_solved == eps_plant,
                       "continuation": solved,

@@ -42,6 +42,9 @@ def test_row_metrics_settle_rule() -> None:
     phi_off = phi.copy()
     phi_off[-1] = 0.02
     assert compare.row_metrics(t, pos, 0 * pos, phi_off, w, w, False)["settle_time_s"] is None
+    wrapped = compare.row_metrics(t, pos, 0 * pos, phi + 2 * np.pi, w, w, False)
+    assert wrapped["settle_time_s"] == 5.0  # parked at phi = 2 pi faces the goal's way
+    assert wrapped["final_heading_error_rad"] == pytest.approx(0.001)
 
 
 def _s(rate: float, settle: float | None) -> dict[str, Any]:
