@@ -654,8 +654,8 @@ def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "optimal", help="minimum-time parking optimum from a start (optimal.json)",
         description="Minimum-time parking on the design plant under the robot world's "
-                    "wheel-speed bound (CasADi Opti + IPOPT); writes optimal.json with the "
-                    "solver status, optimal time, bounds and trajectory.")
+                    "wheel-speed and torque bounds (CasADi Opti + IPOPT); writes optimal.json "
+                    "with the solver status, optimal time, bounds and trajectory.")
     d = Start()
     p.add_argument("--x0", type=float, default=d.x0)
     p.add_argument("--y0", type=float, default=d.y0)
@@ -663,6 +663,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--params", default=None, help="TOML parameter file ([robot], [traction])")
     p.add_argument("--intervals", type=int, default=32, help="shooting intervals N")
     p.add_argument("--w-max", type=float, default=None, help="wheel-speed bound [rad/s]")
+    p.add_argument("--tau-max", type=float, default=None, help="motor torque bound [N m]")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=run)
 
@@ -676,8 +677,8 @@ def run(args: argparse.Namespace) -> int:
     check_output_target(out)
     setup = load_config(args.params).setup()
     b = Bounds.robot_world()
-    if args.w_max is not None:
-        b = Bounds(w_max=args.w_max, tau_max=b.tau_max)
+    b = Bounds(w_max=b.w_max if args.w_max is None else args.w_max,
+               tau_max=b.tau_max if args.tau_max is None else args.tau_max)
     res = parking(Start(args.x0, args.y0, args.phi0), setup, b, args.intervals)
     with atomic_output_dir(out) as tmp:
         (Path(tmp) / "optimal.json").write_text(dumps_json(res.to_json()))

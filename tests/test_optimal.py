@@ -110,3 +110,5 @@ def test_cli_refuses_bad_input_and_writes_nothing(tmp_path: Any) -> None:
     assert not out.exists()
     assert main(["optimal", "--w-max", "-1", "--out", str(out)]) == 2
     assert not out.exists()
+    assert main(["optimal", "--tau-max", "0", "--out", str(out)]) == 2
+    assert not out.exists()
