@@ -357,6 +357,8 @@ def parking(start: Start | None = None, setup: Setup | None = None,
             replay misses the next node by more than :data:`REFINE_TOL` get
             :data:`REFINE_FACTOR` times the Radau steps, re-solved warm-started; a failed
             refinement keeps the last solution and says so in ``extra["refinements"]``).
+            Off by default: from the Sec. 4.1 start one round left the eta_dot defect at
+            0.036 m/s (the optimiser moves the zero-crossing exploit, see the README).
 
     Raises:
         InvalidParameterError: ``n_intervals < 4`` or ``substeps < 1``.
