@@ -15,8 +15,10 @@ Worlds and contenders (pluggable: :data:`CONTENDERS`, one entry per law):
   a user ignoring slip would build; the block is assembled here, the world's own
   blocks untouched).
 * ``nmpc`` (slip-aware) joins both worlds when :mod:`slipwmr.nmpc` imports
-  (``nmpc_regulate(start, setup, world=, gains=, t_final=, rate_hz=)``, grid
-  ``NMPC_GRID``); it is absent otherwise and the JSON says so.
+  (``nmpc_regulate(start, setup, world=, gains=, t_final=, robot_cfg=)``, grid
+  ``NMPC_GRID``) and is asked for (the full comparison; ``--quick`` only with ``--nmpc``);
+  it runs :data:`NMPC_T_FINAL_S` of each task and, in the ideal world, its own eps_v
+  (``plant_eps_v`` in its rows). The JSON says whether it was included.
 
 Tasks: a start pose at rest x a regime. Ideal-world regimes are the design plant's linear
 traction (``nominal`` alpha = 20 N, beta = -12 N, the Sec. 4.1 values; ``low``: both
@@ -325,10 +327,11 @@ def _nmpc_rows(world: str, task_list: Sequence[Task], gains: Mapping[str, float]
     for task in task_list:
         setup = Setup(traction=REGIMES["ideal"][task.regime]) if world == "ideal" else None
         kw: dict[str, Any] = {}
+        horizon = min(t_final or Setup().sim.t_final, NMPC_T_FINAL_S)
         if world == "robot" and takes_cfg:  # the regime's tyre reaches the NMPC's plant
-            kw["robot_cfg"] = _robot_cfg(task.regime, t_final, "torque")
+            kw["robot_cfg"] = _robot_cfg(task.regime, horizon, "torque")
         m = nmpc.nmpc_regulate(task.start, setup, world=world, gains=dict(gains),
-                               t_final=t_final or Setup().sim.t_final, **kw)
+                               t_final=horizon, **kw)
         ok = bool(m.get("success"))
         rows.append({"success": ok, "settle_time_s": m.get("settle_time_s") if ok else None,
                      "peak_wheel_speed_rad_s": m.get("peak_wheel_speed_rad_s"),
@@ -338,9 +341,19 @@ def _nmpc_rows(world: str, task_list: Sequence[Task], gains: Mapping[str, float]
                      "solve_time_p99_s": m.get("solve_time_p99_s"),
                      # without a robot_cfg argument the NMPC runs the robot world's default
                      # tyre whatever the regime: recorded, so a reader can discount it
-                     "regime_applied": world == "ideal" or takes_cfg})
+                     "regime_applied": world == "ideal" or takes_cfg,
+                     "t_final_s": horizon,
+                     # ideal world: the NMPC's own speed regularisation (its solver fails at
+                     # the Sec. 4.1 1e-3 m/s); the robot world's plant is the same for all
+                     "plant_eps_v": (getattr(nmpc, "IDEAL_EPS_V", None) if world == "ideal"
+                                     else None)})
     return rows
 
+
+#: the NMPC's horizon in the comparison [s] (capped: 10 solves per simulated second; it
+#: settled within 1.7-7.3 s from every start measured, see the README, and "stays" is
+#: checked over the rest of the run)
+NMPC_T_FINAL_S = 20.0
 
 #: the grids of the two laws (the NMPC's is ``slipwmr.nmpc.NMPC_GRID``)
 GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
@@ -349,14 +362,15 @@ GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
 }
 
 
-def contenders() -> dict[str, Contender]:
-    """The contenders of this run: the two laws, and ``nmpc`` when it imports."""
+def contenders(with_nmpc: bool = True) -> dict[str, Contender]:
+    """The contenders of this run: the two laws, and ``nmpc`` when it imports (and
+    ``with_nmpc``)."""
     out = {
         SLIP_AWARE: Contender(SLIP_AWARE, True, GRIDS[SLIP_AWARE], _law_rows(SLIP_AWARE),
                               lambda g: g["K"] > g["k1"]),
         BASELINE: Contender(BASELINE, False, GRIDS[BASELINE], _law_rows(BASELINE)),
     }
-    nmpc = _nmpc_module()
+    nmpc = _nmpc_module() if with_nmpc else None
     if nmpc is None:
         return out
     out["nmpc"] = Contender("nmpc", True, {k: tuple(v) for k, v in nmpc.NMPC_GRID.items()},
@@ -507,18 +521,26 @@ def optimal_bounds(test: Sequence[Task], bounds: Any, limit: int | None = None
 
 
 def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
-            progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """The whole comparison (``quick``: the small CI version, :data:`SIZES`)."""
+            progress: Callable[[str], None] | None = None,
+            with_nmpc: bool | None = None) -> dict[str, Any]:
+    """The whole comparison (``quick``: the small CI version, :data:`SIZES`).
+
+    ``with_nmpc``: include the NMPC contender (default: in the full comparison only; its
+    3 x 3 tuning grid costs about a minute per training task in ``--quick``).
+    """
     from slipwmr.optimal import Bounds
 
     note = progress or (lambda s: None)
     mode = "quick" if quick else "full"
     bounds = Bounds.robot_world()
-    cons = contenders()
+    want_nmpc = (not quick) if with_nmpc is None else with_nmpc
+    cons = contenders(want_nmpc)
     doc: dict[str, Any] = {"mode": mode, "bounds": asdict(bounds), "procedure": PROCEDURE,
                            "contenders_available": sorted(cons),
-                           "nmpc": "included" if "nmpc" in cons else
-                           "absent (slipwmr.nmpc does not import)",
+                           "nmpc": (f"included (horizon {NMPC_T_FINAL_S:g} s; ideal world on "
+                                    "its own eps_v, see plant_eps_v)") if "nmpc" in cons else
+                           "excluded (not asked for: --quick leaves it out by default)"
+                           if not want_nmpc else "absent (slipwmr.nmpc does not import)",
                            "verdict_rule": verdicts.__doc__, "worlds": {}}
     t_all = time.perf_counter()
     for world in worlds:
@@ -706,6 +728,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--quick", action="store_true", help="small version (CI)")
     p.add_argument("--world", choices=(*WORLD_NAMES, "both"), default="both",
                    help="which world(s) to compare in (default both)")
+    p.add_argument("--nmpc", action=argparse.BooleanOptionalAction, default=None,
+                   help="include the NMPC contender (default: in the full comparison, not in "
+                        "--quick)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=run)
 
@@ -717,7 +742,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_output_target(out)
     worlds = WORLD_NAMES if args.world == "both" else (args.world,)
-    doc = compare(quick=args.quick, worlds=worlds, progress=lambda s: print(s, flush=True))
+    doc = compare(quick=args.quick, worlds=worlds, progress=lambda s: print(s, flush=True),
+                  with_nmpc=args.nmpc)
     with atomic_output_dir(out) as tmp:
         text, _ = report_section(doc, Path(tmp) / "compare.png")
         (Path(tmp) / "comparison.json").write_text(dumps_json(doc))

@@ -254,7 +254,10 @@ class Nmpc:
         lab = list(gen.describe("model_design_rhs").input("p").labels)
         rb = RobotParams(**{k: float(self.p_model[lab.index(k)])
                             for k in ("m", "I", "I_w", "b", "d", "r")})
-        xs, us, _ = _kinematic_guess(x, self.n, rb, rb.r * self.w_max, self.n * self.ts)
+        xs8, _, _ = _kinematic_guess(x, self.n, rb, rb.r * self.w_max, self.n * self.ts)
+        xs = xs8[:6]  # the design state (the guess also carries the OCP's wheel speeds)
+        us = np.zeros((2, self.n))  # interval k's wheel speeds: those of node k+1 / r
+        us[:, :-1] = xs[4:6, 1:self.n] / rb.r
         w = np.zeros(self.nw)
         w[self.idx_x] = xs.T
         w[self.idx_u] = np.clip(us.T, -self.w_max, self.w_max)
@@ -909,7 +912,8 @@ def nmpc_regulate(start: Start, setup: Setup | None = None, *, world: str = "ide
                   gains: Mapping[str, float] | None = None, t_final: float = DEFAULT_T_FINAL,
                   rate_hz: float = 10.0, solver: str = "ipopt", qpsol: str = "qrqp",
                   eps_v: float | None = None, robot_world: Any = None,
-                  raise_errors: bool = False, keep_trace: bool = False) -> dict[str, Any]:
+                  robot_cfg: Any = None, raise_errors: bool = False,
+                  keep_trace: bool = False) -> dict[str, Any]:
     """Park with the NMPC from ``start``; the comparison's entry point.
 
     Args:
@@ -926,6 +930,9 @@ def nmpc_regulate(start: Start, setup: Setup | None = None, *, world: str = "ide
             regularisation; ``None`` = :data:`IDEAL_EPS_V`; give the setup's value to run
             its own (measured at 1e-3 m/s: IPOPT hits its iteration limit within 2 s).
         robot_world: robot world only: a :class:`slipwmr.world.params.World`.
+        robot_cfg: robot world only: a :class:`slipwmr.world.run.RobotRegulation` (the
+            plant's robot and tyre, e.g. a comparison regime); default: ``setup.robot``
+            on the robot world's default tyre.
         raise_errors: raise a failed solve / divergence instead of returning it.
         keep_trace: add the run itself (:class:`Trace`, not JSON) as ``"trace"``.
 
@@ -953,7 +960,7 @@ def nmpc_regulate(start: Start, setup: Setup | None = None, *, world: str = "ide
 
             tr = run_robot(start, g, rate_hz=rate_hz, t_final=t_final, solver=solver,
                            qpsol=qpsol, world=robot_world,
-                           robot_cfg=RobotRegulation(robot=setup.robot))
+                           robot_cfg=robot_cfg or RobotRegulation(robot=setup.robot))
     except (OptimalControlError, DivergenceError) as exc:
         if raise_errors:
             raise

@@ -127,7 +127,19 @@ def test_an_nmpc_with_the_agreed_signature_plugs_in(monkeypatch: Any) -> None:
     assert row["settle_time_s"] == 3.0 and row["energy_rad2_s"] == 12.0
     assert row["regime_applied"] is False  # no robot_cfg argument in the agreed signature
     assert calls[0]["setup"] is not None and calls[0]["t_final"] > 0
-    assert calls[-1]["world"] == "robot" and calls[-1]["t_final"] == 150.0
+    assert calls[-1]["world"] == "robot" and calls[-1]["t_final"] == compare.NMPC_T_FINAL_S
+    assert row["t_final_s"] == compare.NMPC_T_FINAL_S
+
+
+def test_the_real_nmpc_receives_the_robot_world_regime() -> None:
+    """slipwmr.nmpc takes ``robot_cfg``: the regime's tyre reaches its plant, and quick
+    runs leave it out unless asked."""
+    import inspect
+
+    import slipwmr.nmpc as N
+
+    assert "robot_cfg" in inspect.signature(N.nmpc_regulate).parameters
+    assert "nmpc" in compare.contenders() and "nmpc" not in compare.contenders(False)
 
 
 def test_tuning_picks_the_fastest_reliable_point_within_the_bound() -> None:
