@@ -452,7 +452,11 @@ def grid_starts(n_xy: int = 5, n_heading: int = 8, half_width: float = 2.0) -> l
 
 def _settle_time(t: NDArray[np.float64], pos: NDArray[np.float64], phi: NDArray[np.float64]
                  ) -> float | None:
-    inside = (pos < SETTLE_POS_M) & (np.abs(phi) < SETTLE_PHI_RAD)
+    """First time from which the pose stays within the settle box; the heading is wrapped
+    to (-pi, pi] like ``final_heading_error_rad`` (a robot parked at phi = 2 pi is at the
+    goal: the comparison found the baseline doing so from some starts)."""
+    wrapped = np.arctan2(np.sin(phi), np.cos(phi))
+    inside = (pos < SETTLE_POS_M) & (np.abs(wrapped) < SETTLE_PHI_RAD)
     if not inside.size or not inside[-1]:
         return None
     outside = np.nonzero(~inside)[0]

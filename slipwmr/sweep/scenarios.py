@@ -326,8 +326,10 @@ def regulation_stop(loop: Any, hold_s: float, dt_row: float
             return bad
         tail = rows[:, -k:, :]
         with np.errstate(invalid="ignore"):
+            phi = tail[..., ip]  # wrapped, as the settle time wraps it
             inside = ((np.hypot(tail[..., ix], tail[..., iy]) < SETTLE_POS_M)
-                      & (np.abs(tail[..., ip]) < SETTLE_PHI_RAD)).all(axis=1)
+                      & (np.abs(np.arctan2(np.sin(phi), np.cos(phi))) < SETTLE_PHI_RAD)
+                      ).all(axis=1)
         return inside | bad
 
     return stop
