@@ -705,15 +705,15 @@ def report_section(doc: Mapping[str, Any], fig_path: Path | None = None
     return "\n".join(lines) + "\n", figs
 
 
-def reproduce(out: Path, note: Callable[[str], None] | None = None, quick: bool = False
-              ) -> dict[str, Any]:
+def reproduce(out: Path, note: Callable[[str], None] | None = None, quick: bool = False,
+              worlds: Sequence[str] = WORLD_NAMES) -> dict[str, Any]:
     """``reproduce --full``'s step: the comparison into ``out`` (JSON, section, figure).
 
     Returns the ``comparison.json`` document (what the report's claims are built from).
     """
     from slipwmr.outputs import dumps_json
 
-    doc = compare(quick=quick, progress=note)
+    doc = compare(quick=quick, worlds=worlds, progress=note)
     out.mkdir(parents=True, exist_ok=True)
     text, _ = report_section(doc, out / "compare.png")
     (out / "comparison.json").write_text(dumps_json(doc))

@@ -291,18 +291,22 @@ def test_reproduce_full_small(tmp_path: Path) -> None:
 def test_reproduce_full_puts_the_sweeps_in_the_report(tmp_path: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     """`reproduce --full` runs the sweeps (toy sizes here) and the report's sweeps part
-    carries their claims, figures and verdicts computed from sweeps/summary.json."""
+    carries their claims, figures and verdicts computed from sweeps/summary.json; the
+    comparison step runs too (its quick, ideal-world size here: the full one takes ~18 min)
+    and lands in the report's comparison part."""
     import functools
     import json
 
     import slipwmr.sweep.reproduce as sweep_reproduce
-    from slipwmr import report
+    from slipwmr import compare, report
     from slipwmr.reproduce import run_reproduce
     from slipwmr.sweep.reproduce import reproduce_full
 
     small = functools.partial(reproduce_full, n_xy=2, n_heading=2, n_turn=2, n_mismatch=2,
                               n_joint=2, t_final=5.0, turn_t_final=0.5)
     monkeypatch.setattr(sweep_reproduce, "reproduce_full", small)
+    monkeypatch.setattr(compare, "reproduce", functools.partial(
+        compare.reproduce, quick=True, worlds=("ideal",)))
     out = tmp_path / "rep"
     run_reproduce(out, full=True)
     res = json.loads((out / "sweeps" / "summary.json").read_text())
@@ -313,6 +317,10 @@ def test_reproduce_full_puts_the_sweeps_in_the_report(tmp_path: Path,
         (r.claim, r.verdict) for r in rows]
     md = (out / "report.md").read_text()
     assert "sweeps/roa_corrected/figures/region_of_attraction.png" in md
+    cmp_doc = json.loads((out / "comparison" / "comparison.json").read_text())
+    assert cmp_doc["mode"] == "quick" and list(cmp_doc["worlds"]) == ["ideal"]
+    assert [c["verdict"] for c in claims if c["part"] == "comparison"] == [
+        r.verdict for r in report.comparison_claims(cmp_doc)]
     for r in rows:
         for f in r.figures:
             assert (out / f).is_file(), f
