@@ -234,13 +234,15 @@ def _run(argv: Sequence[str] | None) -> int:
 def _exit_as_module(code: int) -> None:
     """End ``python -m slipwmr.cli`` with ``code``, also after an interrupt.
 
-    Measured (tests/test_fuzz_cli.py, 14 of 300 SIGTERMs): after ``main`` returned 130,
-    ``python -m`` sometimes ended the process with SIGINT (return code -2) instead:
-    CPython's ``Py_RunMain`` (the ``-m`` path; ``-c`` and console scripts exit through
-    ``Py_Exit`` and never did) kills itself with SIGINT at the very end when its
-    "unhandled KeyboardInterrupt" flag is set, and a KeyboardInterrupt caught inside the
-    run can leave it set. An interrupted run has already cleaned up its outputs, so it
-    leaves through ``os._exit`` after flushing, with the code it reported.
+    Measured with SIGTERMs at random delays, as tests/test_fuzz_cli.py sends them: in 14 of
+    300, ``python -m`` ended the process with SIGINT (return code -2) after ``main`` had
+    returned 130; the same code run by ``python -c`` never did (0 of 150). That fits
+    CPython's ``Py_RunMain`` (the ``-m`` path), which kills itself with SIGINT at the very
+    end when its "unhandled KeyboardInterrupt" flag is set, while ``-c`` (and a console
+    script, a file) leave through ``Py_Exit`` on ``SystemExit``; which call sets the flag
+    after our handler caught the interrupt was not found. An interrupted run has already
+    cleaned up its outputs, so it leaves through ``os._exit`` after flushing, with the code
+    it reported (0 of 300 SIGTERMs ended otherwise).
     """
     if code == EXIT_INTERRUPTED:
         sys.stdout.flush()
