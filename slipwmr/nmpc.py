@@ -720,8 +720,7 @@ def robot_world_loop(start: Start, rate_hz: float, world: Any = None,
     """
     from slipwmr.world import scenarios as sc
     from slipwmr.world.blocks import assemble
-    from slipwmr.world.params import World
-    from slipwmr.world.run import RobotRegulation
+    from slipwmr.world.run import RobotRegulation, plant_and_model
 
     cfg = (robot_cfg or RobotRegulation()).resolved()
     w = world or cfg.world
@@ -729,11 +728,7 @@ def robot_world_loop(start: Start, rate_hz: float, world: Any = None,
             "the NMPC runs sampled only (its solver cannot sit inside the RK4 stages)")
     w = replace(w, control=replace(w.control, rate_hz=rate_hz))
     n_c, n_m = w.check(cfg.robot, rate_hz)
-    p_full = cfg.tyre.p_full(cfg.robot)
-    model = sc.controller_model(w, cfg.robot, p_full, cfg.tyre.eps_v)
-    slopes = sc.controller_model(World(), cfg.robot, p_full, cfg.tyre.eps_v)
-    rate = sc.stiff_rate(p_full, (slopes["alpha"], slopes["beta"]))
-    sub = sc.substeps_for(rate, w.actuators.ts, cfg.substep_factor)
+    p_full, model, rate, sub = plant_and_model(cfg, w)
     x0 = np.array([*start.state(), 0.0, 0.0, 0.0, 0.0])
     loop = assemble(sc.full_plant(p_full), sc.wheel_speed_servo(w), _hold_block(),
                     sc.pass_through_estimator(), sc.robot_sensors(w, p_full, n_m, x0),

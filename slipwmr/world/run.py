@@ -72,6 +72,22 @@ class RobotRegulation:
                        gains=self.gains or RegulationGains())
 
 
+def plant_and_model(cfg: RobotRegulation, w: World
+                    ) -> tuple[dict[str, float], dict[str, float], float, int]:
+    """What every regulation loop of the robot world derives from a resolved ``cfg`` in ``w``.
+
+    Returns:
+        The plant's parameters (``p_full`` by label), the controller's model
+        (:func:`slipwmr.world.scenarios.controller_model`), the plant's stiff rate at zero
+        slip [1/s] and the RK4 sub-steps per tick it needs.
+    """
+    p_full = cfg.tyre.p_full(cfg.robot)
+    model = sc.controller_model(w, cfg.robot, p_full, cfg.tyre.eps_v)
+    slopes = sc.controller_model(World(), cfg.robot, p_full, cfg.tyre.eps_v)
+    rate = sc.stiff_rate(p_full, (slopes["alpha"], slopes["beta"]))
+    return p_full, model, rate, sc.substeps_for(rate, w.actuators.ts, cfg.substep_factor)
+
+
 def regulation_loop(law: str, cfg: RobotRegulation, x_start: np.ndarray,
                     swap: Mapping[str, Block] | None = None) -> tuple[WorldLoop, dict[str, Any]]:
     """Assemble the robot world's regulation loop (blocks in ``swap`` replace defaults).
@@ -89,11 +105,7 @@ def regulation_loop(law: str, cfg: RobotRegulation, x_start: np.ndarray,
     cfg = cfg.resolved()
     w = cfg.world
     n_c, n_m = w.check(cfg.robot, REGULATION_RATE_HZ)
-    p_full = cfg.tyre.p_full(cfg.robot)
-    model = sc.controller_model(w, cfg.robot, p_full, cfg.tyre.eps_v)
-    slopes = sc.controller_model(World(), cfg.robot, p_full, cfg.tyre.eps_v)
-    rate = sc.stiff_rate(p_full, (slopes["alpha"], slopes["beta"]))
-    sub = sc.substeps_for(rate, w.actuators.ts, cfg.substep_factor)
+    p_full, model, rate, sub = plant_and_model(cfg, w)
     blocks = {
         "plant": sc.full_plant(p_full),
         "sensors": sc.robot_sensors(w, p_full, n_m, x_start),
