@@ -12,8 +12,8 @@ Worlds and contenders (pluggable: :data:`CONTENDERS`, one entry per law):
   law (the corrected law with its terminal phase, force commands as motor torques: the
   cascade the robot world needs); ``baseline`` is ``regulation_baseline`` sampled at the
   same rate with its wheel-speed commands through the robot's PI wheel-speed servo (what
-  a user ignoring slip would build; the block is assembled here, the world's own
-  blocks untouched).
+  a user ignoring slip would build: the world's wheel-speed controller block,
+  ``slipwmr.world.scenarios.regulation_controller("baseline", ...)``).
 * ``nmpc`` (slip-aware) joins both worlds when :mod:`slipwmr.nmpc` imports
   (``nmpc_regulate(start, setup, world=, gains=, t_final=, robot_cfg=)``, grid
   ``NMPC_GRID``) and is asked for (the full comparison; ``--quick`` only with ``--nmpc``);
@@ -217,48 +217,12 @@ def _robot_cfg(regime: str, t_final: float, drive: str, gains: Any = None) -> An
                            t_final=t_final)
 
 
-def baseline_block(model: Mapping[str, float], gains: Mapping[str, float], n_control: int,
-                   delay: int) -> Any:
-    """``regulation_baseline`` as a robot-world controller block (sampled, ZOH, delay).
-
-    Same ports and state as the world's wheel-speed controller block; ``model`` is the
-    controller model (``p`` of the law by label), ``gains`` the ``gains_b`` by label.
-    """
-    import casadi as ca
-
-    from slipwmr import generated as gen
-    from slipwmr.world.blocks import Block
-
-    name = "regulation_baseline"
-    ctl, d = gen.load(name), gen.describe(name)
-    npd, ng = ctl.numel_in(1), ctl.numel_in(2)
-    xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 5)
-    p = ca.SX.sym("p_ctl", npd + ng + 1)
-    th, diag = ctl(xhat[:6], p[:npd], p[npd:npd + ng])
-    run = xk[0] < 0.5  # a sample tick
-    if delay:
-        out, buf = ca.if_else(run, xk[3:5], xk[1:3]), ca.if_else(run, th, xk[3:5])
-    else:
-        out, buf = ca.if_else(run, th, xk[1:3]), xk[3:5]
-    count = ca.if_else(xk[0] + 1 >= p[npd + ng] - 0.5, 0, xk[0] + 1)
-    fn = ca.Function("controller", [xhat, xk, p], [out, ca.vertcat(count, out, buf)],
-                     ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
-    sig = ca.Function("controller_sig", [xhat, p], [diag], ["xhat", "p_ctl"], ["diag"])
-    pv = np.array([*[model[k] for k in d.input("p").labels],
-                   *[gains[k] for k in d.input("gains_b").labels], n_control], dtype=float)
-    dport = d.output("diag_b")
-    return Block("controller", fn, pv, np.zeros(5),
-                 ("ctl_count", "w_cmd1", "w_cmd2", "w_buf1", "w_buf2"),
-                 ("1", "rad/s", "rad/s", "rad/s", "rad/s"), ("w_ref1", "w_ref2"),
-                 ("rad/s", "rad/s"), signals=sig, signal_labels=tuple(dport.labels),
-                 signal_units=tuple(dport.units), doc="pure-rolling baseline, sampled")
-
-
 def _robot_rows(law: str, task_list: Sequence[Task], gains: Mapping[str, float],
                 t_final: float) -> list[dict[str, Any]]:
     """Robot-world rows: ``phased`` (torque drive) or the baseline block (servo drive)."""
     from slipwmr.params import RegulationGains
     from slipwmr.regulation import BOUNDS
+    from slipwmr.world import scenarios as sc
     from slipwmr.world.loop import noise_rows, run
     from slipwmr.world.run import regulation_loop
 
@@ -274,8 +238,9 @@ def _robot_rows(law: str, task_list: Sequence[Task], gains: Mapping[str, float],
             cfg = _robot_cfg(task.regime, t_final, "servo")
             loop, info = regulation_loop("corrected", cfg, x0)
             bg = {**asdict(Setup().baseline), **gains}
-            blk = baseline_block(info["controller_model"], bg, info["n_control_ticks"],
-                                 cfg.world.control.delay_samples)
+            blk = sc.regulation_controller(BASELINE, info["controller_model"], bg,
+                                           info["n_control_ticks"],
+                                           cfg.world.control.delay_samples)
             loop, info = regulation_loop("corrected", cfg, x0, {"controller": blk})
         else:
             g = dict(gains)

@@ -152,7 +152,8 @@ def _hold(run: Any, new: Any, hold: Any, buf: Any, delay: int) -> tuple[Any, Any
 REGULATION_LAWS: dict[str, str] = {"corrected": "regulation_control_corrected",
                                    "derived": "regulation_control_derived",
                                    "paper": "regulation_control_paper",
-                                   "phased": "regulation_control_phased"}
+                                   "phased": "regulation_control_phased",
+                                   "baseline": "regulation_baseline"}
 #: the emitted controller of each turning controller name
 TURNING_CONTROLLERS: dict[str, str] = {"esc": "turning_controller",
                                        "eq66_printed": "turning_controller_eq66_printed"}
@@ -160,30 +161,34 @@ TURNING_CONTROLLERS: dict[str, str] = {"esc": "turning_controller",
 
 def regulation_controller(law: str, p_design: Mapping[str, float], gains: Mapping[str, float],
                           n_control: int, delay: int) -> Block:
-    """``regulation_control_<law>`` sampled every ``n_control`` ticks, ZOH, optional delay.
+    """The emitted law of ``law`` (:data:`REGULATION_LAWS`, the pure-rolling ``baseline``
+    included) sampled every ``n_control`` ticks, ZOH, optional delay.
 
     State ``[count, w_cmd1, w_cmd2, buf1, buf2]``; output the applied wheel-speed commands.
+    ``gains`` fill the law's gains port (``gains``, or the baseline's ``gains_b``).
     """
     name = REGULATION_LAWS[law]
     ctl = gen.load(name)
+    gains_port, diag_port = ctl.name_in(2), ctl.name_out(1)
     npd, ng = ctl.numel_in(1), ctl.numel_in(2)
     xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 5)
     p = ca.SX.sym("p_ctl", npd + ng + 1)
-    th, _ = ctl(xhat[:6], p[:npd], p[npd:npd + ng])
+    th, diag = ctl(xhat[:6], p[:npd], p[npd:npd + ng])
     run = xk[0] < 0.5
     out, buf = _hold(run, th, xk[1:3], xk[3:5], delay)
     count = ca.if_else(xk[0] + 1 >= p[npd + ng] - 0.5, 0, xk[0] + 1)
     fn = ca.Function("controller", [xhat, xk, p], [out, ca.vertcat(count, out, buf)],
                      ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
-    _, diag = ctl(xhat[:6], p[:npd], p[npd:npd + ng])
     sig = ca.Function("controller_sig", [xhat, p], [diag], ["xhat", "p_ctl"], ["diag"])
-    dport = gen.describe(name).output("diag")
-    pv = np.array([*_vec(name, "p", p_design), *_vec(name, "gains", gains), n_control])
+    dport = gen.describe(name).output(diag_port)
+    pv = np.array([*_vec(name, "p", p_design), *_vec(name, gains_port, gains), n_control])
     return Block("controller", fn, pv, np.zeros(5),
                  ("ctl_count", "w_cmd1", "w_cmd2", "w_buf1", "w_buf2"),
-                 ("1", "1/s", "1/s", "1/s", "1/s"), ("w_ref1", "w_ref2"), ("1/s", "1/s"),
-                 signals=sig, signal_labels=tuple(dport.labels),
-                 signal_units=tuple(dport.units), doc=f"{law} law, sampled")
+                 ("1", "rad/s", "rad/s", "rad/s", "rad/s"), ("w_ref1", "w_ref2"),
+                 ("rad/s", "rad/s"), signals=sig, signal_labels=tuple(dport.labels),
+                 signal_units=tuple(dport.units),
+                 doc="pure-rolling baseline, sampled" if law == "baseline" else
+                 f"{law} law, sampled")
 
 
 def regulation_force_controller(law: str, p_design: Mapping[str, float],
