@@ -77,7 +77,7 @@ SPEEDUP_RULE = 0.9
 PROCEDURE = ("3 x 3 grid over two gains; among the points with peak wheel speed <= w_max, "
              "those with the highest training success rate; of them the smallest median "
              "settle time")
-SETTLE_POS_M, SETTLE_PHI_RAD = 0.01, 0.01
+#: the settle box is :func:`slipwmr.regulation.settle_time`'s (1 cm / 0.01 rad, heading wrapped)
 
 
 @dataclass(frozen=True)
@@ -139,13 +139,11 @@ def row_metrics(t: np.ndarray, x0: np.ndarray, y0: np.ndarray, phi: np.ndarray,
     ``phi = 2 pi`` faces the goal's way (the pure-rolling baseline ends there from some
     starts; unwrapped, it counted as a failure).
     """
+    from slipwmr.regulation import settle_time
+
     pos = np.hypot(x0, y0)
+    settle = None if diverged else settle_time(t, pos, phi)
     phi = np.arctan2(np.sin(phi), np.cos(phi))
-    inside = (pos < SETTLE_POS_M) & (np.abs(phi) < SETTLE_PHI_RAD)
-    settle = None
-    if inside.size and inside[-1] and not diverged:
-        out = np.nonzero(~inside)[0]
-        settle = float(t[0 if out.size == 0 else int(out[-1]) + 1])
     th2 = w1**2 + w2**2
     return {"success": settle is not None, "settle_time_s": settle,
             "peak_wheel_speed_rad_s": float(np.max(np.maximum(np.abs(w1), np.abs(w2)))),

@@ -450,7 +450,7 @@ def grid_starts(n_xy: int = 5, n_heading: int = 8, half_width: float = 2.0) -> l
 # --- metrics ----------------------------------------------------------------------------
 
 
-def _settle_time(t: NDArray[np.float64], pos: NDArray[np.float64], phi: NDArray[np.float64]
+def settle_time(t: NDArray[np.float64], pos: NDArray[np.float64], phi: NDArray[np.float64]
                  ) -> float | None:
     """First time from which the pose stays within the settle box; the heading is wrapped
     to (-pi, pi] like ``final_heading_error_rad`` (a robot parked at phi = 2 pi is at the
@@ -488,7 +488,7 @@ def metrics(res: Any, law: str, setup: Setup, start: Start) -> dict[str, Any]:
         "final_pose": [float(x0[-1]), float(y0[-1]), float(phi[-1])],
         "final_position_error_m": float(pos[-1]),
         "final_heading_error_rad": float(abs(math.atan2(math.sin(phi[-1]), math.cos(phi[-1])))),
-        "settle_time_s": None if diverged else _settle_time(t, pos, phi),
+        "settle_time_s": None if diverged else settle_time(t, pos, phi),
         "phi_monotone": bool(np.all(sgn * dphi <= tol) and np.all(sgn * phi >= -tol)),
         "max_wheel_speed_rad_s": float(np.max(np.abs(th))),
         "final_wheel_speed_rad_s": float(np.max(np.abs(th[:, -1]))),

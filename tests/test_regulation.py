@@ -312,11 +312,11 @@ def test_phase_figure(runs: dict[str, R.RegulationRun], tmp_path: Path) -> None:
 def test_settle_time_wraps_the_heading() -> None:
     """A robot parked at phi = 2 pi is at the goal: settled like one at phi = 0 (the
     comparison found the baseline parking so); one at phi = pi is not."""
-    from slipwmr.regulation import SETTLE_PHI_RAD, _settle_time
+    from slipwmr.regulation import SETTLE_PHI_RAD, settle_time
 
     t = np.linspace(0.0, 10.0, 11)
     pos = np.full(11, 1e-3)
     pos[:3] = 1.0
     for offset, expect in ((0.0, 3.0), (2 * np.pi, 3.0), (-2 * np.pi, 3.0), (np.pi, None)):
         phi = np.full(11, offset + 0.5 * SETTLE_PHI_RAD)
-        assert _settle_time(t, pos, phi) == expect, offset
+        assert settle_time(t, pos, phi) == expect, offset
