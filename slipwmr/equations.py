@@ -180,7 +180,12 @@ def _runtime_names() -> tuple[tuple[str, int, str, str, str], ...]:
                             node.id + ":" + ",".join(tables[node.id])))
         inside_fstring = {id(v) for n in ast.walk(tree) if isinstance(n, ast.JoinedStr)
                           for v in n.values}
+        # a subscript's key (``runs[f"regulation_{world}"]``) names a table entry, not an
+        # emitted function
+        keys = {id(n.slice) for n in ast.walk(tree) if isinstance(n, ast.Subscript)}
         for node in ast.walk(tree):
+            if isinstance(node, ast.JoinedStr) and id(node) in keys:
+                continue
             if isinstance(node, ast.JoinedStr):
                 pat = "".join(v.value if isinstance(v, ast.Constant) and isinstance(v.value, str)
                               else "*" for v in node.values)

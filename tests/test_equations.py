@@ -212,6 +212,16 @@ def test_hidden_f_string_names_are_reported_not_dropped(tmp_path: Path) -> None:
         assert ("hidden" in site.note) == ('f"' in text or "f'" in text), (site, text)
 
 
+def test_f_string_dict_keys_are_not_uses() -> None:
+    """``runs[f"regulation_{world}"]`` (world/report.py) looks up a table entry; it built no
+    emitted name and was listed as a hidden use of Eq. 47's four laws."""
+    sites = eqx.find_equation("47").runtime_uses
+    assert sites and not [s for s in sites if s.file == "slipwmr/world/report.py"], sites
+    pats = {(f, k, pat) for f, _, _, k, pat in eqx._runtime_names()}
+    assert ("slipwmr/estimation.py", "f", "estimation_update_*") in pats  # a load(f"...") stays
+    assert not [p for p in pats if p[0] == "slipwmr/world/report.py" and p[1] == "f"]
+
+
 def test_labels_are_single_numbers_and_ranges_refused() -> None:
     labels = eqx.equation_labels()
     assert "46" in labels and "47" in labels and not [x for x in labels if "-" in x]
