@@ -630,7 +630,15 @@ def load_config(path: str | Path | None) -> Config:
         InvalidParameterError: unknown section or key, a value of the wrong type, or a
             value breaking a rule (the message names the key and the rule).
     """
-    data = load_toml(path) if path is not None else {}
+    return config_from_dict(load_toml(path) if path is not None else {}, path)
+
+
+def config_from_dict(data: Mapping[str, Any], path: str | Path | None = None) -> Config:
+    """:func:`load_config` on a file already read (``path`` names it in messages).
+
+    Raises:
+        InvalidParameterError: as :func:`load_config`.
+    """
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise InvalidParameterError(f"{path}: unknown section(s) {unknown}; known: "

@@ -58,10 +58,10 @@ def _estimator_args(args: argparse.Namespace, data: dict[str, Any]) -> tuple[str
 
 
 def _sections(path: Path | None, known: tuple[str, ...]) -> dict[str, dict[str, Any]]:
-    from slipwmr.params import load_config
+    from slipwmr.params import config_from_dict
 
-    load_config(path)  # every section of the file obeys its rules, whichever command reads it
     data = load_toml(path) if path is not None else {}
+    config_from_dict(data, path)  # every section obeys its rules, whichever command reads it
     unknown = sorted(set(data) - set(known))
     if unknown:
         raise InvalidParameterError(f"{path}: unknown section(s) {unknown} for the robot "
