@@ -590,6 +590,11 @@ def _full(robot: RobotParams, tyre: TyreParams) -> tuple[Any, NDArray[np.float64
     return gen.load("model_full_rhs"), p, info
 
 
+#: initial guesses of :func:`steady_turn`: (circle radius / tyre limit, lateral speed /
+#: speed); every one is solved and the tightest circle kept
+STEADY_GUESSES = ((1.3, -0.1), (2.0, -0.05), (1.0, -0.3), (4.0, 0.0), (0.8, -0.5))
+
+
 def steady_turn(speed: float, tyre: TyreParams | None = None, robot: RobotParams | None = None,
                 bounds: Bounds | None = None) -> dict[str, Any]:
     """The tightest steady left-hand circle at ``speed`` of ``P_o`` on the full plant.
@@ -628,12 +633,29 @@ def steady_turn(speed: float, tyre: TyreParams | None = None, robot: RobotParams
     opti.subject_to(opti.bounded(-speed, z[:3], 2 * speed))
     opti.subject_to(xd[2] >= 0)
     opti.minimize(-xd[2])
-    w0 = speed / (1.3 * limit)
-    opti.set_initial(z, [-0.1 * speed, speed + w0 * robot.b, speed - w0 * robot.b,
-                         (speed + w0 * robot.b) / robot.r, (speed - w0 * robot.b) / robot.r])
-    opti.set_initial(tau, 0.0)
     opti.solver("ipopt", _ipopt_opts())
-    sol, stats, wall = _solve(opti, f"steady turn at {fmt(speed)} m/s")
+    # IPOPT is local and, from one guess, reported Infeasible_Problem_Detected for 7 of 26
+    # (mu, speed) draws of the turning comparison: the best of STEADY_GUESSES (circle at a
+    # multiple of the tyre limit, lateral speed as a fraction of the speed, no wheel slip)
+    best: tuple[Any, dict[str, Any], float] | None = None
+    failures: list[OptimalControlError] = []
+    wall = 0.0
+    for factor, lat in STEADY_GUESSES:
+        w0 = speed / (factor * limit)
+        opti.set_initial(z, [lat * speed, speed + w0 * robot.b, speed - w0 * robot.b,
+                             (speed + w0 * robot.b) / robot.r, (speed - w0 * robot.b) / robot.r])
+        opti.set_initial(tau, 0.0)
+        try:
+            sol_k, stats_k, wall_k = _solve(opti, f"steady turn at {fmt(speed)} m/s")
+        except OptimalControlError as exc:
+            failures.append(exc)
+            continue
+        wall += wall_k
+        if best is None or float(sol_k.value(xd[2])) > float(best[0].value(xd[2])):
+            best = (sol_k, stats_k, wall_k)
+    if best is None:
+        raise failures[-1]
+    sol, stats, _ = best
     yaw = float(sol.value(xd[2]))
     radius = speed / abs(yaw)
     zv = np.asarray(sol.value(z)).ravel()
@@ -645,6 +667,7 @@ def steady_turn(speed: float, tyre: TyreParams | None = None, robot: RobotParams
             "state": dict(zip(("eta_dot", "v1", "v2", "th1_dot", "th2_dot"), zv.tolist(),
                               strict=True)),
             "torques_N_m": np.asarray(sol.value(tau)).ravel().tolist(),
+            "guesses": len(STEADY_GUESSES), "guesses_failed": len(failures),
             "bounds": asdict(bounds)}
 
 
