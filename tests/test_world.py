@@ -390,3 +390,15 @@ def test_a_new_horizon_compiles_nothing(tmp_path: Path) -> None:
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     assert got["first"] and got["second"] == got["first"]
     assert got["same"] and got["t_end"] == pytest.approx(3.0)
+
+
+def test_robot_turn_refuses_ideal_world_options() -> None:
+    """``sim=`` belongs to the ideal world (the robot world takes it in ``robot_cfg``): a
+    keyword the robot world would ignore is refused, not dropped."""
+    with pytest.raises(InvalidParameterError, match="options of the ideal world"):
+        W.simulate_turn(0.3, 2.0, world="robot", sim=T.TurningSim(t_final=0.1))
+    with pytest.raises(InvalidParameterError, match="gains_pr"):
+        from slipwmr.world import scenarios as sc
+
+        sc.turning_controller("esc", {}, np.zeros(9), 1, 0, 1e-3, np.zeros(3), 0,
+                              np.array([2.0, 1.0, 1.0]))

@@ -260,7 +260,14 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "robot",
                   controller: str = "esc", robot_cfg: RobotTurning | None = None,
                   error_estimate: bool = False, swap: Mapping[str, Block] | None = None,
                   **ideal_kwargs: Any) -> Any:
-    """Sec. 4.2 turning in the ideal or the robot world (``esc`` or ``eq66_printed``).
+    """Sec. 4.2 turning in the ideal or the robot world.
+
+    ``controller``: ``esc``, ``eq66_printed`` or the slip-ignorant ``pure_rolling``
+    reference (wheel-speed servo to Eq. 9's pure-rolling speeds for ``radius_factor`` x the
+    controller model's tyre limit, :class:`slipwmr.turning.ReferenceGains`). Robot world:
+    ``tyre=`` (its ``mu`` replaced by ``mu``) and ``references=`` are its only keyword
+    options besides the named ones; the ideal world takes those of
+    :func:`slipwmr.turning.simulate_turn`.
 
     Returns:
         ``slipwmr.turning.TurnRun``; robot-world metrics add the world fields.
@@ -273,14 +280,14 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "robot",
         run_.metrics.update({"world": "ideal", "control_rate_hz": 1.0 / (
             ideal_kwargs.get("sim") or T.TurningSim()).dt})
         return run_
-    if controller not in ("esc", "eq66_printed"):
+    if controller not in ("esc", "eq66_printed", "pure_rolling"):
         raise InvalidParameterError(f"controller = {controller!r}: the robot world runs "
-                                    "'esc' and 'eq66_printed'")
+                                    "'esc', 'eq66_printed' and 'pure_rolling'")
     if not (math.isfinite(speed) and speed > 0):
         raise InvalidParameterError(f"speed = {speed!r}: must be > 0")
     cfg = robot_cfg or RobotTurning()
     sim = cfg.sim or T.TurningSim()
-    tyre = T.TyreParams(mu=mu)
+    tyre = replace(ideal_kwargs.pop("tyre", None) or T.TyreParams(), mu=mu)
     robot = cfg.robot
     w = cfg.world
     cm = w.controller_model.given()
@@ -289,17 +296,28 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "robot",
     gains = cfg.gains or replace(T.TurningGains.rule(ctl_tyre, ctl_robot),
                                  T_f=cfg.observer_filter_s)
     peaks = T.tyre_peaks(tyre, robot)
+    extra: dict[str, Any] = {}
+    if controller == "pure_rolling":  # the model's tyre limit, as in the ideal world
+        refs = ideal_kwargs.pop("references", None) or T.ReferenceGains()
+        m_peaks = T.tyre_peaks(ctl_tyre, ctl_robot)
+        extra["radius_cmd_m"] = refs.radius_factor * ctl_robot.m * speed**2 / m_peaks.f3_peak_N
+        extra["gains_pr"] = [speed, extra["radius_cmd_m"], refs.k_w]
+    if ideal_kwargs:
+        raise InvalidParameterError(f"{sorted(ideal_kwargs)}: options of the ideal world "
+                                    "(robot world: robot_cfg, tyre, references)")
     res, loop, info = _turn_result(controller, cfg, tyre, ctl_tyre, ctl_robot, gains, speed,
-                                   int(sim.substeps), swap)
+                                   int(sim.substeps), swap, extra.get("gains_pr"))
     wall = res.meta["wall_time_s"]
     tsim = replace(sim, dt=loop.ts, substeps=loop.substeps)
     m = T.turning_metrics(res, tyre, robot, peaks, speed, wall, tsim)
     m["controller"] = controller
+    if "radius_cmd_m" in extra:
+        m["radius_cmd_m"] = extra["radius_cmd_m"]
     m["bars_robot"] = turning_bars(m)
     m.update(_world_fields(w, TURNING_RATE_HZ, loop, info))
     if error_estimate:
         half, _, _ = _turn_result(controller, cfg, tyre, ctl_tyre, ctl_robot, gains, speed,
-                                  2 * loop.substeps, swap)
+                                  2 * loop.substeps, swap, extra.get("gains_pr"))
         mh = T.turning_metrics(half, tyre, robot, peaks, speed, wall, tsim)
         est = _halving(res, half, m, mh, ("steady_radius_m", "f3_steady_over_peak"))
         est["radius_rel_diff"] = abs(m["steady_radius_m"] - mh["steady_radius_m"]) / m[
@@ -323,7 +341,8 @@ def turning_bars(m: Mapping[str, Any]) -> dict[str, bool]:
 
 def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
                  ctl_robot: RobotParams, gains: Any, speed: float, substeps: int,
-                 swap: Mapping[str, Block] | None) -> tuple[Any, WorldLoop, dict[str, Any]]:
+                 swap: Mapping[str, Block] | None, gains_pr: Any = None
+                 ) -> tuple[Any, WorldLoop, dict[str, Any]]:
     from slipwmr import turning as T
 
     w = cfg.world
@@ -348,7 +367,8 @@ def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
         "estimator": sc.pass_through_estimator(),
         "controller": sc.turning_controller(controller, p_model, np.asarray(
             gains.vector(speed)), n_c, w.control.delay_samples, n_c * w.actuators.ts,
-            np.zeros(3), cfg.euler_substeps),
+            np.zeros(3), cfg.euler_substeps,
+            None if gains_pr is None else np.asarray(gains_pr, float)),
         "actuators": sc.torque_drive(w),
     }
     blocks.update(swap or {})

@@ -156,7 +156,8 @@ REGULATION_LAWS: dict[str, str] = {"corrected": "regulation_control_corrected",
                                    "baseline": "regulation_baseline"}
 #: the emitted controller of each turning controller name
 TURNING_CONTROLLERS: dict[str, str] = {"esc": "turning_controller",
-                                       "eq66_printed": "turning_controller_eq66_printed"}
+                                       "eq66_printed": "turning_controller_eq66_printed",
+                                       "pure_rolling": "turning_pure_rolling"}
 
 
 def regulation_controller(law: str, p_design: Mapping[str, float], gains: Mapping[str, float],
@@ -268,8 +269,14 @@ def regulation_force_controller(law: str, p_design: Mapping[str, float],
 
 def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDArray[np.float64],
                        n_control: int, delay: int, t_control: float, xc0: NDArray[np.float64],
-                       euler_substeps: int = 10) -> Block:
+                       euler_substeps: int = 10,
+                       gains_pr: NDArray[np.float64] | None = None) -> Block:
     """The turning law sampled every ``n_control`` ticks, with its observer sampled too.
+
+    ``controller = "pure_rolling"`` (the slip-ignorant reference ``turning_pure_rolling``,
+    ``gains_pr = [v_r, R_cmd, k_w]``) runs in the same block: its torques replace the ESC
+    law's, the observer and the recorded signals (at ``gains``) are the same, as in the
+    ideal world's loop of that reference.
 
     ``turning_controller`` gives the torques from the measured state and the controller
     states ``[s_int, zeta_hat, F3_hat]``. ``euler_substeps = 0`` (default): the observer
@@ -279,16 +286,26 @@ def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDA
     measurements (measured to fail: the held ``zeta`` turns the switching into bursts).
     State ``[count, tau1, tau2, buf1, buf2, xc]``.
     """
-    ctl = gen.load(TURNING_CONTROLLERS[controller])
+    reference = controller == "pure_rolling"
+    if reference != (gains_pr is not None):
+        raise InvalidParameterError("gains_pr [v_r, R_cmd, k_w] is given with, and only "
+                                    "with, controller 'pure_rolling'")
+    law = gen.load(TURNING_CONTROLLERS[controller])
+    ctl = gen.load(TURNING_CONTROLLERS["esc"]) if reference else law
     dyn = gen.load("turning_controller_dynamics")
     npf, ng = ctl.numel_in(2), ctl.numel_in(3)
+    npr = law.numel_in(2) if reference else 0
     xhat, xk = ca.SX.sym("xhat", 8), ca.SX.sym("xk", 8)
-    p = ca.SX.sym("p_ctl", npf + ng + 1)
+    p = ca.SX.sym("p_ctl", npf + ng + 1 + npr)
     pm, g, n_c = p[:npf], p[npf:npf + ng], p[npf + ng]
+
+    def torques(xh: Any, xc_: Any) -> Any:
+        return law(xh, pm, p[npf + ng + 1:]) if reference else law(xh, xc_, pm, g)
+
     xc = xk[5:8]
     run = xk[0] < 0.5
     if euler_substeps > 0:
-        tau = ctl(xhat, xc, pm, g)
+        tau = torques(xhat, xc)
         h = t_control / euler_substeps
         xc_new = xc
         for _ in range(euler_substeps):
@@ -300,7 +317,7 @@ def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDA
         obs = gen.load("robot_observer")(zeta_m, xc[1:3], xk[1:3], pm, pobs)
         s_rate = dyn(xhat, xc, xk[1:3], pm, g)[0]
         xc_new = ca.vertcat(xc[0] + t_control * s_rate, obs[0], obs[1])
-        tau = ctl(xhat, xc_new, pm, g)
+        tau = torques(xhat, xc_new)
     out, buf = _hold(run, tau, xk[1:3], xk[3:5], delay)
     xc_next = ca.if_else(run, xc_new, xc)
     count = ca.if_else(xk[0] + 1 >= n_c - 0.5, 0, xk[0] + 1)
@@ -308,12 +325,13 @@ def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDA
                      ["xhat", "xk", "p_ctl"], ["cmd", "xk_next"])
     sigf = gen.load("turning_signals")
     x, u, pp = ca.SX.sym("x", 10), ca.SX.sym("u", 2), ca.SX.sym("p_plant", npf)
-    xk2, p2 = ca.SX.sym("xk", 8), ca.SX.sym("p_ctl", npf + ng + 1)
+    xk2, p2 = ca.SX.sym("xk", 8), ca.SX.sym("p_ctl", npf + ng + 1 + npr)
     sig = ca.Function("controller_sig", [x, xk2, u, pp, p2],
                       [sigf(x[:8], xk2[5:8], u, pp, p2[npf:npf + ng])],
                       ["x", "xk", "u", "p_plant", "p_ctl"], ["sig"])
     sport = gen.describe("turning_signals").output("sig")
-    pv = np.array([*_vec("turning_controller", "p", p_model), *gains, n_control])
+    pv = np.array([*_vec("turning_controller", "p", p_model), *gains, n_control,
+                   *([] if gains_pr is None else gains_pr)])
     return Block("controller", fn, pv, np.array([0.0, 0.0, 0.0, 0.0, 0.0, *xc0]),
                  ("ctl_count", "tau_cmd1", "tau_cmd2", "tau_buf1", "tau_buf2", "s_int",
                   "zeta_hat", "F3_hat"), ("1", "N*m", "N*m", "N*m", "N*m", "N", "1/s", "N"),
