@@ -346,12 +346,17 @@ def _median_settle(rows: Sequence[Mapping[str, Any]]) -> float | None:
     return float(np.median(vals)) if vals else None
 
 
-def tune(c: Contender, world: str, train: Sequence[Task], w_max: float, t_final: float,
-         grid: Mapping[str, Sequence[float]] | None = None) -> dict[str, Any]:
+def tune(c: Contender, world: str, train: Sequence[Any], w_max: float, t_final: float,
+         grid: Mapping[str, Sequence[float]] | None = None,
+         score: Callable[[Sequence[Mapping[str, Any]]], float | None] = _median_settle,
+         score_name: str = "median_settle_s") -> dict[str, Any]:
     """The grid procedure of the module notes; returns the chosen gains and the grid.
 
-    A contender whose every grid point fails on the training tasks keeps the grid point
-    with the highest success rate (then the lowest peak wheel speed) and says so.
+    ``score`` (smaller is better; ``None``: no successful run) is the median settle time
+    here and the median radius / optimum in :mod:`slipwmr.compare_turning`; it is
+    recorded per grid point under ``score_name``. A contender whose every grid point fails
+    on the training tasks keeps the grid point with the highest success rate (then the
+    lowest peak wheel speed) and says so.
     """
     grid = grid or c.grid
     names = list(grid)
@@ -365,14 +370,13 @@ def tune(c: Contender, world: str, train: Sequence[Task], w_max: float, t_final:
             rate = sum(bool(r["success"]) for r in rows) / len(rows)
             peak = max((r.get("peak_wheel_speed_rad_s") or 0.0) for r in rows)
             points.append({"gains": gains, "success_rate": rate,
-                           "peak_wheel_speed_rad_s": peak,
-                           "median_settle_s": _median_settle(rows)})
+                           "peak_wheel_speed_rad_s": peak, score_name: score(rows)})
     within = [g for g in points if g["peak_wheel_speed_rad_s"] <= w_max
-              and g["median_settle_s"] is not None]
+              and g[score_name] is not None]
     if within:
         top = max(g["success_rate"] for g in within)
         best = min((g for g in within if g["success_rate"] == top),
-                   key=lambda g: g["median_settle_s"])
+                   key=lambda g: g[score_name])
         note = None
     else:
         best = max(points, key=lambda g: (g["success_rate"], -g["peak_wheel_speed_rad_s"]))
@@ -485,11 +489,13 @@ def optimal_bounds(test: Sequence[Task], bounds: Any, limit: int | None = None
 
 def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
             progress: Callable[[str], None] | None = None,
-            with_nmpc: bool | None = None) -> dict[str, Any]:
+            with_nmpc: bool | None = None, turning: bool = True) -> dict[str, Any]:
     """The whole comparison (``quick``: the small CI version, :data:`SIZES`).
 
     ``with_nmpc``: include the NMPC contender (default: in the full comparison only; its
     3 x 3 tuning grid costs about a minute per training task in ``--quick``).
+    ``turning``: add the turning comparison (:mod:`slipwmr.compare_turning`) under
+    ``"turning"``.
     """
     from slipwmr.optimal import Bounds
 
@@ -545,6 +551,10 @@ def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
         wd["lower_bound_violations"] = violations
         wd["wall_time_s"] = time.perf_counter() - t0
         doc["worlds"][world] = wd
+    if turning:
+        from slipwmr import compare_turning
+
+        doc["turning"] = compare_turning.compare(quick, worlds, note, want_nmpc)
     doc["wall_time_s"] = time.perf_counter() - t_all
     return doc
 
@@ -552,9 +562,13 @@ def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
 # --- report -------------------------------------------------------------------------------
 
 
-def figure(doc: Mapping[str, Any], path: Path) -> Path:
+def figure(doc: Mapping[str, Any], path: Path, ratio_key: str = "median_settle_over_optimal",
+           ratio_label: str = "median settle time / optimal time") -> Path:
     """Per world and regime: success rate and median settle / optimum of each contender,
-    and the map of where the slip-aware law beats the baseline (green) or not (red)."""
+    and the map of where the slip-aware law beats the baseline (green) or not (red).
+
+    ``ratio_key``, ``ratio_label``: the summary's figure of merit over the optimum (the
+    turning comparison draws its radius / optimum with the same function)."""
     from slipwmr.plotting import pyplot
 
     plt = pyplot()
@@ -567,11 +581,9 @@ def figure(doc: Mapping[str, Any], path: Path) -> Path:
         xs = np.arange(len(cells)) + width * j
         s = [doc["worlds"][w]["summary"][r].get(law, {}) for w, r in cells]
         ax[0].bar(xs, [v.get("success_rate", 0.0) for v in s], width, label=law)
-        ax[1].bar(xs, [v.get("median_settle_over_optimal") or 0.0 for v in s], width,
-                  label=law)
+        ax[1].bar(xs, [v.get(ratio_key) or 0.0 for v in s], width, label=law)
     labels = [f"{w}\n{r}" for w, r in cells]
-    for a, lab in zip(ax[:2], ("test success rate", "median settle time / optimal time"),
-                      strict=True):
+    for a, lab in zip(ax[:2], ("test success rate", ratio_label), strict=True):
         a.set_xticks(np.arange(len(cells)) + 0.4 - width / 2, labels)
         a.set_ylabel(lab)
     ax[1].set_yscale("symlog", linthresh=1.0)
@@ -605,6 +617,25 @@ def _f(v: Any) -> str:
     return "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))
 
 
+#: the parking summary's columns after regime, law and success: (header, summary key)
+SUMMARY_COLUMNS = (("median settle [s]", "median_settle_s"),
+                   ("settle / optimum", "median_settle_over_optimal"),
+                   ("peak wheel speed [rad/s]", "median_peak_wheel_speed_rad_s"),
+                   ("energy [rad^2/s]", "median_energy_rad2_s"))
+
+
+def summary_table(summary: Mapping[str, Mapping[str, Mapping[str, Any]]],
+                  columns: Sequence[tuple[str, str]]) -> list[str]:
+    """Markdown rows ``| regime | law | success | <columns> |`` of ``summary[regime][law]``."""
+    lines = ["| regime | law | success | " + " | ".join(h for h, _ in columns) + " |",
+             "|---" * (3 + len(columns)) + "|"]
+    for reg, by_law in summary.items():
+        for law, s in by_law.items():
+            lines.append(f"| {reg} | {law} | {s['success_rate']:.0%} | "
+                         + " | ".join(_f(s[k]) for _, k in columns) + " |")
+    return lines
+
+
 def verdict_rows(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
     """One row per world, regime and slip-aware law: the verdict and its numbers."""
     out = []
@@ -636,16 +667,7 @@ def report_section(doc: Mapping[str, Any], fig_path: Path | None = None
                   f"{len(wd['test'])} test tasks, {len(wd['train'])} training tasks "
                   "(disjoint); tuned gains: " + "; ".join(
                       f"{n} {c['gains']}" for n, c in wd["contenders"].items()) + ".", "",
-                  "| regime | law | success | median settle [s] | settle / optimum | "
-                  "peak wheel speed [rad/s] | energy [rad^2/s] |",
-                  "|---|---|---|---|---|---|---|"]
-        for reg, by_law in wd["summary"].items():
-            for law, s in by_law.items():
-                lines.append(f"| {reg} | {law} | {s['success_rate']:.0%} | "
-                             f"{_f(s['median_settle_s'])} | "
-                             f"{_f(s['median_settle_over_optimal'])} | "
-                             f"{_f(s['median_peak_wheel_speed_rad_s'])} | "
-                             f"{_f(s['median_energy_rad2_s'])} |")
+                  *summary_table(wd["summary"], SUMMARY_COLUMNS)]
         n_bad = len(wd["lower_bound_violations"])
         n_opt = sum(o["t_opt_s"] is not None for o in wd["optimal"])
         lines += ["", f"Optimal-control bound solved for {n_opt} of {len(wd['optimal'])} "
@@ -665,6 +687,16 @@ def report_section(doc: Mapping[str, Any], fig_path: Path | None = None
     if fig_path is not None:
         figs.append(str(figure(doc, fig_path)))
         lines.append(f"\n![comparison]({fig_path.name})")
+    turning = doc.get("turning")
+    if turning:
+        from slipwmr import compare_turning
+
+        lines += ["", *compare_turning.report_lines(turning)]
+        if fig_path is not None:
+            tp = fig_path.with_name(fig_path.stem + "_turning" + fig_path.suffix)
+            figs.append(str(figure(turning, tp, "median_radius_over_optimal",
+                                   "median radius / optimum")))
+            lines.append(f"\n![turning comparison]({tp.name})")
     return "\n".join(lines) + "\n", figs
 
 

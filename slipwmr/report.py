@@ -130,6 +130,12 @@ CAPTIONS: dict[str, FigureInfo] = {
         "(b) median settle time over the optimal-control time, (c) the map of where each "
         "slip-aware law beats the slip-ignorant baseline by the verdict rule",
         "the green cells of (c): the regimes where accounting for slip pays"),
+    "compare_turning": FigureInfo(
+        "The tuned turning comparison on the test tasks, per world and regime: (a) success "
+        "rate (speed held, a steady circle), (b) median steady radius over the steady-turn "
+        "optimum of the full plant, (c) where each slip-aware turning law beats the "
+        "pure-rolling reference by the verdict rule",
+        "(b): how far each law turns from the tightest circle the ground allows"),
     "fig02_traction": FigureInfo(
         "Tyre traction of the Magic Formula (Eq. 6) at μ = 0.7 and 0.3: (a) lateral force "
         "F3 against slip angle, (b) longitudinal force against slip ratio, peaks marked",
@@ -636,6 +642,34 @@ def comparison_claims(doc: Metrics) -> list[Claim]:
             verdict=HOLDS if solved and not bad else FAILS,
             evidence="comparison/comparison.json (optimal, lower_bound_violations)",
             part="comparison"))
+    turning = doc.get("turning") or {}
+    tfig: tuple[str, ...] = ("comparison/compare_turning.png",)  # on the first claim only
+    for world, wd in (turning.get("worlds") or {}).items():
+        for reg, v in wd["verdicts"].items():
+            for law, lv in v["by_law"].items():
+                sr, rr = lv["success_rate"], lv["median_radius_over_optimal"]
+                rows.append(Claim(
+                    claim=f"(ours) Slip-aware turning ({law}) is worth it in the {world} "
+                          f"world, regime {reg}: success rate >= the pure-rolling "
+                          "reference's and median radius / optimum <= 0.9 x its",
+                    section="beyond the paper (issue 16)",
+                    result=f"success {sr[law]:.0%} vs {sr['pure_rolling']:.0%}; median "
+                           f"radius / optimum {_fmt(rr[law], '')} vs "
+                           f"{_fmt(rr['pure_rolling'], '')}",
+                    verdict=HOLDS if lv["slip_aware_worth_it"] else FAILS,
+                    evidence="comparison/comparison.json (turning)", part="comparison",
+                    figures=tfig))
+                tfig = ()
+        solved = [o for o in wd["optimal"] if o.get("radius_opt_m") is not None]
+        bad = wd["lower_bound_violations"]
+        rows.append(Claim(
+            claim=f"(ours) The steady-turn optimum is a lower bound on every turning "
+                  f"contender's radius at the held speed in the {world} world",
+            section="beyond the paper (issue 16)",
+            result=f"optimum solved for {len(solved)} of {len(wd['optimal'])} test tasks; "
+                   f"{len(bad)} radius(es) inside it",
+            verdict=HOLDS if solved and not bad else FAILS,
+            evidence="comparison/comparison.json (turning.optimal)", part="comparison"))
     return rows
 
 

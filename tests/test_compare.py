@@ -219,3 +219,23 @@ def test_quick_comparison_end_to_end(tmp_path: Any) -> None:
     text = (out / "section.md").read_text()
     assert text.startswith("## Is slip-aware control worth it?")
     assert (out / "compare.png").stat().st_size > 0
+    # the turning half: disjoint split, rule recomputed, per-task rows behind the summary
+    from tests.test_compare_turning import recompute as recompute_turn
+
+    turning = doc["turning"]
+    assert set(turning["worlds"]) == set(compare.WORLD_NAMES)
+    for wd in turning["worlds"].values():
+        tkey = {(t["regime"], t["mu"], t["speed"]) for t in wd["train"]}
+        assert not tkey & {(t["regime"], t["mu"], t["speed"]) for t in wd["test"]}
+        assert all(o["radius_opt_m"] for o in wd["optimal"])
+        for v in wd["verdicts"].values():
+            for law, lv in v["by_law"].items():
+                assert recompute_turn(lv, law) is lv["slip_aware_worth_it"]
+        for c in wd["contenders"].values():
+            for r in c["test"]:
+                assert r["success"] == (r["speed_held"] and r["diverged"] is None
+                                        and r["steady_radius_m"] is not None)
+                if r["success"]:
+                    assert r["radius_over_optimal"] >= 1.0  # never inside the optimum
+    assert "### Turning: the tightest circle at a held speed" in text
+    assert (out / "compare_turning.png").stat().st_size > 0
