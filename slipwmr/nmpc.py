@@ -102,6 +102,19 @@ NMPC_GRID: dict[str, tuple[float, ...]] = {
 }
 
 
+def _gains_from_mapping(cls: Any, gains: Mapping[str, float] | None) -> Any:
+    """``cls()`` (a gains dataclass) with ``gains`` by name (unknown names raise)."""
+    if not gains:
+        return cls()
+    known = {f.name for f in fields(cls)}
+    bad = sorted(set(gains) - known)
+    if bad:
+        raise InvalidParameterError(f"unknown NMPC gain(s) {bad}; known: {sorted(known)}")
+    vals: dict[str, Any] = {k: (int(v) if k == "substeps" else float(v))
+                            for k, v in gains.items()}
+    return replace(cls(), **vals)
+
+
 @dataclass(frozen=True)
 class NmpcGains:
     """Tunable weights and horizon of the NMPC (see the module notes for the cost).
@@ -157,15 +170,49 @@ class NmpcGains:
     @classmethod
     def from_mapping(cls, gains: Mapping[str, float] | None) -> NmpcGains:
         """Defaults overridden by ``gains`` (unknown names raise)."""
-        if not gains:
-            return cls()
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(gains) - known)
-        if bad:
-            raise InvalidParameterError(f"unknown NMPC gain(s) {bad}; known: {sorted(known)}")
-        vals: dict[str, Any] = {k: (int(v) if k == "substeps" else float(v))
-                                for k, v in gains.items()}
-        return replace(cls(), **vals)
+        return _gains_from_mapping(cls, gains)
+
+
+@dataclass(frozen=True)
+class TurnGains:
+    """Weights and horizon of the turning NMPC (:func:`build_turn`; ours, measured).
+
+    The cost tracks the steady turn (a known equilibrium), quadratic in the deviation.
+
+    Attributes:
+        horizon_s: prediction horizon [s].
+        q_eta: stage weight on ``(eta' - eta'_ref)^2`` [s/m^2].
+        q_v: stage weight on ``(v1 - v1_ref)^2 + (v2 - v2_ref)^2`` [s/m^2].
+        r_u: stage weight on ``|u - u_ref|^2`` (wheel speeds) [s^3/rad^2... per s].
+        r_du: weight on the command steps ``|u_k - u_{k-1}|^2`` [s^2/rad^2].
+        q_terminal: weight on the terminal deviation (``q_eta, q_v`` scaled by it, no
+            time factor) [1].
+        substeps: Radau IIA steps per shooting interval.
+    """
+
+    horizon_s: float = 0.5
+    q_eta: float = 10.0
+    q_v: float = 10.0
+    r_u: float = 1e-3
+    r_du: float = 1e-3
+    q_terminal: float = 1.0
+    substeps: int = 1
+
+    def __post_init__(self) -> None:
+        check_finite(self)
+        require(0.02 <= self.horizon_s <= 10.0, "nmpc.horizon_s", self.horizon_s,
+                "must lie in [0.02, 10] s")
+        for k in ("q_eta", "q_v"):
+            require(getattr(self, k) > 0, f"nmpc.{k}", getattr(self, k), "must be > 0")
+        for k in ("r_u", "r_du", "q_terminal"):
+            require(getattr(self, k) >= 0, f"nmpc.{k}", getattr(self, k), "must be >= 0")
+        require(isinstance(self.substeps, int) and 1 <= self.substeps <= 8, "nmpc.substeps",
+                self.substeps, "must be an integer in [1, 8]")
+
+    @classmethod
+    def from_mapping(cls, gains: Mapping[str, float] | None) -> TurnGains:
+        """Defaults overridden by ``gains`` (unknown names raise)."""
+        return _gains_from_mapping(cls, gains)
 
 
 @dataclass
@@ -206,7 +253,7 @@ class Nmpc:
     p_model: NDArray[np.float64]
     w_max: float
     du_max: float
-    gains: NmpcGains
+    gains: NmpcGains | TurnGains
     solver: Any = None
     nw: int = 0
     idx_x: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -228,6 +275,10 @@ class Nmpc:
     idx_gint: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     _unshifted: bool = False
     parked: bool = False
+    #: ``"park"`` (state ``[x0, y0, phi, eta', v1, v2]``, heading wrapped, park mode) or
+    #: ``"turn"`` (state ``[eta', v1, v2]``; ``p_model`` = reference state and input, then
+    #: the full plant's ``p``: see :func:`build_turn`)
+    task: str = "park"
 
     # --- warm start ----------------------------------------------------------------
 
@@ -246,7 +297,19 @@ class Nmpc:
         return out
 
     def _guess(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """A pure-rolling path over the horizon (:func:`slipwmr.optimal._kinematic_guess`)."""
+        """A pure-rolling path over the horizon (:func:`slipwmr.optimal._kinematic_guess`);
+        turning: the states blended linearly from ``x`` to the reference, the reference
+        input throughout."""
+        if self.task == "turn":
+            z_ref, u_ref = self.p_model[:3], self.p_model[3:5]
+            lam = np.linspace(0.0, 1.0, self.n + 1)[:, None]
+            xs_t = (1 - lam) * x[None, :] + lam * z_ref[None, :]
+            w = np.zeros(self.nw)
+            w[self.idx_x] = xs_t
+            w[self.idx_u] = np.tile(np.clip(u_ref, -self.w_max, self.w_max), (self.n, 1))
+            w[self.idx_k] = np.repeat(xs_t[1:], 3 * self.gains.substeps, axis=0).reshape(
+                self.idx_k.shape)
+            return w
         from slipwmr import generated as gen
         from slipwmr.optimal import _kinematic_guess
         from slipwmr.params import RobotParams
@@ -279,7 +342,8 @@ class Nmpc:
         from slipwmr.optimal import SUCCESS
 
         x = np.asarray(x_meas, float).ravel().copy()
-        x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
+        if self.task == "park":
+            x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
         lbw, ubw = self.lbw.copy(), self.ubw.copy()
         if self.delay:
             lbw[self.idx_u[0]] = ubw[self.idx_u[0]] = self.u_prev
@@ -316,7 +380,9 @@ class Nmpc:
             OptimalControlError: the first solve failed, or ``n - 1`` in a row did.
         """
         x = np.asarray(x_meas, float).ravel().copy()
-        x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
+        park = self.task == "park"
+        if park:
+            x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
         if self.w0 is None:
             self.initialise(x)
         assert self.w0 is not None
@@ -327,8 +393,9 @@ class Nmpc:
         else:
             w0 = self._shift(self.w0)
             # keep the warm start on the measured branch of the heading
-            ph = w0[self.idx_x[:, 2]]
-            w0[self.idx_x[:, 2]] = ph - 2 * math.pi * round((ph[0] - x[2]) / (2 * math.pi))
+            if park:
+                ph = w0[self.idx_x[:, 2]]
+                w0[self.idx_x[:, 2]] = ph - 2 * math.pi * round((ph[0] - x[2]) / (2 * math.pi))
             w0[self.idx_x[0]] = x
             lam_x = None if self.lam_x is None else self._shift(self.lam_x)
             lam_g = None if self.lam_g is None else self._shift_g(self.lam_g)
@@ -386,7 +453,7 @@ class Nmpc:
             status = f"fallback: {status}"
         u = np.clip(u, -self.w_max, self.w_max)
         q = self.gains
-        if q.park_pos > 0:
+        if park and isinstance(q, NmpcGains) and q.park_pos > 0:
             f = 2.0 if self.parked else 1.0
             inside = (max(abs(x[0]), abs(x[1])) <= f * q.park_pos and abs(x[2]) <= f * q.park_phi)
             self.parked = inside and (self.parked or max(abs(x[4]), abs(x[5])) < 0.01)
@@ -423,7 +490,6 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
     import casadi as ca
 
     from slipwmr import generated as gen
-    from slipwmr.optimal import _radau
 
     gains = gains or NmpcGains()
     require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
@@ -437,7 +503,6 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
     rhs = gen.load("model_design_rhs")
     nx, nu, npm = rhs.numel_in(0), rhs.numel_in(1), rhs.numel_in(2)
     m_sub = gains.substeps
-    _, c = _radau()
     par = ca.SX.sym("par", nx + nu + npm)
     xm, up, pm = par[:nx], par[nx:nx + nu], par[nx + nu:]
     h = ts / m_sub
@@ -477,15 +542,10 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
         idx_k.append(ids)
         lbw += [-math.inf] * (nx * 3 * m_sub)
         ubw += [math.inf] * (nx * 3 * m_sub)
-        start = xk
-        for s in range(m_sub):
-            pts = [start] + [stage[nx * (3 * s + j): nx * (3 * s + j + 1)] for j in range(3)]
-            for j in range(1, 4):
-                xp = sum(c[r, j] * pts[r] for r in range(4))
-                g.append(h * rhs(pts[j], uk, pm) - xp)
-                lbg += [0.0] * nx
-                ubg += [0.0] * nx
-            start = pts[3]
+        start, rows = _radau_interval(rhs, xk, stage, uk, pm, h, m_sub)
+        g += rows
+        lbg += [0.0] * (nx * 3 * m_sub)
+        ubg += [0.0] * (nx * 3 * m_sub)
         cost += ts * (q.q_pos * (xk[0] ** 2 + xk[1] ** 2) + q.q_phi * xk[2] ** 2
                       + q.r_u * ca.sumsqr(uk))
         cost += q.r_du * ca.sumsqr(uk - u_last)
@@ -530,6 +590,170 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
                 nlpsolver, off, np.array(idx_x), np.array(idx_u), np.array(idx_k),
                 np.array(lbw), np.array(ubw), np.array(lbg), np.array(ubg), init_solver=init,
                 idx_gint=np.array(idx_g))
+
+
+def turn_model() -> Any:
+    """The turning NMPC's prediction model ``(z, u, p) -> z'``: the body-frame rows
+    ``[eta'', v1', v2']`` of the emitted ``model_full_rhs`` (Magic Formula tyres) with the
+    wheel speeds ``u = [th1', th2']`` as inputs (the servo holds them). Those rows do not
+    read the torques nor the pose (checked in ``tests/test_nmpc.py``), so nothing is
+    dropped but the wheels' own dynamics, which the servo takes over."""
+    import casadi as ca
+
+    from slipwmr import generated as gen
+
+    rhs = gen.load("model_full_rhs")
+    z, u, p = ca.SX.sym("z", 3), ca.SX.sym("u", 2), ca.SX.sym("p", rhs.numel_in(2))
+    xd = rhs(ca.vertcat(ca.SX.zeros(3), z, u), ca.SX.zeros(2), p)
+    return ca.Function("turn_model", [z, u, p], [xd[3:6]], ["z", "u", "p"], ["zdot"])
+
+
+def turn_plant() -> Any:
+    """The ideal world's turning plant ``(x, u, p) -> x'``: ``model_full_rhs``'s rows
+    ``[x0, y0, phi, eta', v1, v2]`` with the wheel speeds as inputs (as :func:`turn_model`
+    plus the pose)."""
+    import casadi as ca
+
+    from slipwmr import generated as gen
+
+    rhs = gen.load("model_full_rhs")
+    x, u, p = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("p", rhs.numel_in(2))
+    xd = rhs(ca.vertcat(x, u), ca.SX.zeros(2), p)
+    return ca.Function("turn_plant", [x, u, p], [xd[:6]], ["x", "u", "p"], ["xdot"])
+
+
+def build_turn(p_full: NDArray[np.float64], z_ref: NDArray[np.float64],
+               u_ref: NDArray[np.float64], ts: float, gains: TurnGains | None = None, *,
+               solver: str = "ipopt", delay: int = 0, w_max: float = 60.0,
+               du_max: float = math.inf, qpsol: str = "qrqp", max_iter: int | None = None,
+               init_max_iter: int = 3000) -> Nmpc:
+    """Build the turning NMPC (a tracking NMPC around a steady turn).
+
+    On ``N = horizon / Ts`` intervals of :func:`turn_model` (multiple shooting, Radau IIA,
+    as :func:`build`)::
+
+        min  sum_k Ts [q_eta (eta'_k - eta'_ref)^2 + q_v |v_k - v_ref|^2
+                       + r_u |u_k - u_ref|^2] + r_du sum_k |u_k - u_{k-1}|^2
+             + q_terminal [q_eta (eta'_N - eta'_ref)^2 + q_v |v_N - v_ref|^2]
+        s.t. z_0 = z_meas, |u_k| <= w_max, |u_k - u_{k-1}| <= du_max
+
+    Args:
+        p_full: ``model_full_rhs``'s ``p`` the controller believes (its tyre).
+        z_ref, u_ref: the reference equilibrium ``[eta', v1, v2]`` and wheel speeds.
+        ts, gains, solver, delay, w_max, du_max, qpsol, max_iter, init_max_iter: as
+            :func:`build`.
+
+    Raises:
+        InvalidParameterError: a bad solver name, period or delay.
+    """
+    import casadi as ca
+
+    gains = gains or TurnGains()
+    require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
+    require(math.isfinite(ts) and 1e-3 <= ts <= 1.0, "ts", ts, "must lie in [1 ms, 1 s]")
+    require(delay in (0, 1), "delay", delay, "must be 0 or 1")
+    require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
+    n = max(2, round(gains.horizon_s / ts))
+    require(n <= 200, "nmpc.horizon_s", gains.horizon_s,
+            f"gives {n} intervals at Ts = {fmt(ts)} s (at most 200)")
+    f = turn_model()
+    nx, nu, npm = 3, 2, f.numel_in(2)
+    m_sub = gains.substeps
+    par = ca.SX.sym("par", nx + nu + nx + nu + npm)
+    xm, up = par[:nx], par[nx:nx + nu]
+    zr, ur, pm = par[nx + nu:2 * nx + nu], par[2 * nx + nu:2 * nx + 2 * nu], par[2 * (nx + nu):]
+    q = gains
+    wq = ca.vertcat(q.q_eta, q.q_v, q.q_v)
+    h = ts / m_sub
+    parts: list[Any] = []
+    g: list[Any] = []
+    idx_x, idx_u, idx_k, idx_g = [], [], [], []
+    lbw: list[float] = []
+    ubw: list[float] = []
+    nrow = 0
+
+    def var(name: str, size: int, lo: float, hi: float) -> tuple[Any, list[int]]:
+        v = ca.SX.sym(name, size)
+        ids = list(range(len(lbw), len(lbw) + size))
+        parts.append(v)
+        lbw.extend([lo] * size)
+        ubw.extend([hi] * size)
+        return v, ids
+
+    xk, ids = var("z0", nx, -math.inf, math.inf)
+    idx_x.append(ids)
+    g.append(xk - xm)
+    lbg, ubg = [0.0] * nx, [0.0] * nx
+    cost = ca.SX(0)
+    u_last = up
+    for k in range(n):
+        g0 = len(lbg)
+        uk, ids = var(f"u{k}", nu, -w_max, w_max)
+        idx_u.append(ids)
+        stage, ids = var(f"K{k}", nx * 3 * m_sub, -math.inf, math.inf)
+        idx_k.append(ids)
+        end, rows = _radau_interval(f, xk, stage, uk, pm, h, m_sub)
+        g += rows
+        lbg += [0.0] * (nx * 3 * m_sub)
+        ubg += [0.0] * (nx * 3 * m_sub)
+        cost += ts * (ca.dot(wq, (xk - zr) ** 2) + q.r_u * ca.sumsqr(uk - ur))
+        cost += q.r_du * ca.sumsqr(uk - u_last)
+        if math.isfinite(du_max):
+            g.append(uk - u_last)
+            lbg += [-du_max] * nu
+            ubg += [du_max] * nu
+        u_last = uk
+        xk, ids = var(f"z{k + 1}", nx, -math.inf, math.inf)
+        idx_x.append(ids)
+        g.append(end - xk)
+        lbg += [0.0] * nx
+        ubg += [0.0] * nx
+        idx_g.append(list(range(g0, len(lbg))))
+    cost += q.q_terminal * ca.dot(wq, (xk - zr) ** 2)
+    nrow = len(lbg)
+    wv = ca.vertcat(*parts)
+    nlp = {"x": wv, "f": cost, "g": ca.vertcat(*g), "p": par}
+    assert nlp["g"].numel() == nrow
+    init = ca.nlpsol("nmpc_turn_init", "ipopt", nlp, _ipopt_opts(init_max_iter))
+    if solver == "ipopt":
+        nlpsolver = ca.nlpsol("nmpc_turn", "ipopt", nlp, _ipopt_opts(max_iter or 100, warm=True))
+    else:  # Gauss-Newton (the cost is quadratic: its Hessian is constant), as build
+        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nrow)
+        hess = ca.hessian(cost, wv)[0]
+        hfun = ca.Function("nmpc_turn_gn_hess", [wv, par, lam_f, lam_g], [lam_f * hess],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        nlpsolver = ca.nlpsol("nmpc_turn", "sqpmethod", nlp,
+                              {**_sqp_opts(solver, qpsol, max_iter), "hess_lag": hfun})
+    p_ext = np.concatenate([np.asarray(z_ref, float), np.asarray(u_ref, float),
+                            np.asarray(p_full, float)])
+    ctl = Nmpc(solver, ts, n, delay, p_ext, w_max, du_max, gains, nlpsolver, len(lbw),
+               np.array(idx_x), np.array(idx_u), np.array(idx_k), np.array(lbw),
+               np.array(ubw), np.array(lbg), np.array(ubg), init_solver=init,
+               idx_gint=np.array(idx_g), task="turn")
+    return ctl
+
+
+def _radau_interval(rhs: Any, x_start: Any, stage: Any, uk: Any, pm: Any, h: float,
+                    m_sub: int) -> tuple[Any, list[Any]]:
+    """One shooting interval: ``m_sub`` Radau IIA steps of ``rhs(x, u, p)`` from
+    ``x_start`` on the stage values ``stage`` (``nx * 3 * m_sub``, step by step).
+
+    Returns:
+        The interval's end state and its stage equations (each ``= 0``).
+    """
+    from slipwmr.optimal import _radau
+
+    _, c = _radau()
+    nx = x_start.numel()
+    rows = []
+    start = x_start
+    for s in range(m_sub):
+        pts = [start] + [stage[nx * (3 * s + j): nx * (3 * s + j + 1)] for j in range(3)]
+        for j in range(1, 4):
+            xp = sum(c[r, j] * pts[r] for r in range(4))
+            rows.append(h * rhs(pts[j], uk, pm) - xp)
+        start = pts[3]
+    return start, rows
 
 
 def _ipopt_opts(max_iter: int, warm: bool = False) -> dict[str, Any]:
@@ -701,14 +925,17 @@ def _hold_block() -> Any:
                  doc="NMPC wheel-speed command, held between samples (set by the Python loop)")
 
 
-def robot_world_loop(start: Start, rate_hz: float, world: Any = None,
-                     robot_cfg: Any = None) -> tuple[Any, dict[str, Any]]:
+def robot_world_loop(start: Start | None, rate_hz: float, world: Any = None,
+                     robot_cfg: Any = None, x0: NDArray[np.float64] | None = None,
+                     substeps: int | None = None) -> tuple[Any, dict[str, Any]]:
     """The robot world's blocks around the NMPC's hold block, wired by ``assemble``.
 
     Plant ``full_plant``, ``robot_sensors``, ``pass_through_estimator``,
     ``wheel_speed_servo`` (the NMPC commands wheel speeds, whatever ``actuators.drive``
     says: that key chooses the sigma-process law's drive), RK4 sub-steps from the
-    world's stiff-rate rule (:func:`slipwmr.world.scenarios.substeps_for`).
+    world's stiff-rate rule (:func:`slipwmr.world.scenarios.substeps_for`) unless
+    ``substeps`` is given. The plant starts at rest at ``start``, or at ``x0`` (its full
+    state ``[x0, y0, phi, eta', v1, v2, th1', th2', th1, th2]``).
 
     Raises:
         InvalidParameterError: ``control.mode = "continuous"``, a rate that does not
@@ -729,7 +956,9 @@ def robot_world_loop(start: Start, rate_hz: float, world: Any = None,
     w = replace(w, control=replace(w.control, rate_hz=rate_hz))
     n_c, n_m = w.check(cfg.robot, rate_hz)
     p_full, model, rate, sub = plant_and_model(cfg, w)
-    x0 = np.array([*start.state(), 0.0, 0.0, 0.0, 0.0])
+    sub = sub if substeps is None else int(substeps)
+    if x0 is None:
+        x0 = np.array([*(start or Start()).state(), 0.0, 0.0, 0.0, 0.0])
     loop = assemble(sc.full_plant(p_full), sc.wheel_speed_servo(w), _hold_block(),
                     sc.pass_through_estimator(), sc.robot_sensors(w, p_full, n_m, x0),
                     ts=w.actuators.ts, substeps=sub, name="world_nmpc")
@@ -765,33 +994,20 @@ def _window_functions(loop: Any, n_c: int) -> tuple[Any, Any]:
     return m2, w2
 
 
-def run_robot(start: Start, gains: NmpcGains, *, rate_hz: float, t_final: float,
-              solver: str = "ipopt", qpsol: str = "qrqp", world: Any = None,
-              robot_cfg: Any = None) -> Trace:
-    """The NMPC as the controller of the robot world (see the module notes).
+def _robot_samples(loop: Any, info: dict[str, Any], ctl: Nmpc, n_samples: int, ts: float,
+                   read: slice, cmd0: NDArray[np.float64] | None = None) -> tuple[Any, ...]:
+    """The robot world's sample loop around ``ctl`` (:func:`run_robot`'s notes): the
+    NMPC reads ``xhat[read]``; ``cmd0`` is the command in force before ``t = 0``.
 
-    Each control sample: the sensors' reading at the sample tick (the same noise row the
-    tick uses), the pass-through estimator, the NMPC on ``xhat[:6]``; its command enters
-    the hold block's state (from this sample, or from the next with ``delay_samples =
-    1``), and ``n_c`` servo ticks run in one compiled window.
+    Returns:
+        ``t, x, labels, u_wheel, cmd, tau, samples`` of a :class:`Trace`.
     """
     from slipwmr.world.loop import noise_rows
 
-    n_samples = _check_run(rate_hz, t_final)
-    loop, info = robot_world_loop(start, rate_hz, world, robot_cfg)
     w = info["world"]
     n_c = info["n_control_ticks"]
     delay = int(w.control.delay_samples)
-    model = info["controller_model"]
-    p_model = vector(_design_labels(), extra=model)
-    rb = info["robot"]
     a = w.actuators
-    mu = float(w.controller_model.given().get("mu", info["tyre"].mu))
-    a_max = min(a.tau_max / (model["I_w"] + model["m"] * model["r"] ** 2 / 2),
-                mu * rb.g / model["r"])
-    ts = 1.0 / rate_hz
-    ctl = build(p_model, ts, gains, solver=solver, delay=delay, w_max=a.w_max,
-                du_max=a_max * ts, qpsol=qpsol)
     measure, window = _window_functions(loop, n_c)
     ns = loop.blocks["sensors"].state0.size
     noise = noise_rows(int(w.sensors.seed), n_samples * n_c, loop.nw)
@@ -800,11 +1016,11 @@ def run_robot(start: Start, gains: NmpcGains, *, rate_hz: float, t_final: float,
     labels = tuple(loop.labels["x"])
     ts_, xs_, uw_, cs_, tau_ = [], [], [], [], []
     samples: list[dict[str, Any]] = []
-    cmd_in_force = np.zeros(2)
+    cmd_in_force = np.zeros(2) if cmd0 is None else np.asarray(cmd0, float).copy()
     for k in range(n_samples):
         wk = noise[k * n_c:(k + 1) * n_c]
         y = np.asarray(measure(z, wk[0], loop.P)).ravel()
-        r = ctl.step(y[:6])
+        r = ctl.step(y[read])
         samples.append({"t": k * ts, "solve_time_s": r.solve_time_s, "status": r.status,
                         "iterations": r.iterations})
         applied = cmd_in_force if delay else r.u
@@ -828,6 +1044,35 @@ def run_robot(start: Start, gains: NmpcGains, *, rate_hz: float, t_final: float,
     uw = np.vstack([*uw_, z[None, 6:8]])
     cm = np.vstack([*cs_, cmd_in_force[None, :]])
     tau = np.vstack([*tau_, tau_[-1][-1:]])
+    return t, x, labels, uw, cm, tau, samples
+
+
+def run_robot(start: Start, gains: NmpcGains, *, rate_hz: float, t_final: float,
+              solver: str = "ipopt", qpsol: str = "qrqp", world: Any = None,
+              robot_cfg: Any = None) -> Trace:
+    """The NMPC as the controller of the robot world (see the module notes).
+
+    Each control sample: the sensors' reading at the sample tick (the same noise row the
+    tick uses), the pass-through estimator, the NMPC on ``xhat[:6]``; its command enters
+    the hold block's state (from this sample, or from the next with ``delay_samples =
+    1``), and ``n_c`` servo ticks run in one compiled window.
+    """
+    n_samples = _check_run(rate_hz, t_final)
+    loop, info = robot_world_loop(start, rate_hz, world, robot_cfg)
+    w = info["world"]
+    delay = int(w.control.delay_samples)
+    model = info["controller_model"]
+    p_model = vector(_design_labels(), extra=model)
+    rb = info["robot"]
+    a = w.actuators
+    mu = float(w.controller_model.given().get("mu", info["tyre"].mu))
+    a_max = min(a.tau_max / (model["I_w"] + model["m"] * model["r"] ** 2 / 2),
+                mu * rb.g / model["r"])
+    ts = 1.0 / rate_hz
+    ctl = build(p_model, ts, gains, solver=solver, delay=delay, w_max=a.w_max,
+                du_max=a_max * ts, qpsol=qpsol)
+    t, x, labels, uw, cm, tau, samples = _robot_samples(loop, info, ctl, n_samples, ts,
+                                                        slice(0, 6))
     return Trace(t, x, labels, uw, cm, tau, samples,
                  {"world": "robot", "control_rate_hz": rate_hz, "delay_samples": delay,
                   "servo_rate_hz": a.servo_rate_hz, "rk4_substeps_per_tick": loop.substeps,
@@ -869,10 +1114,6 @@ def trace_metrics(tr: Trace, hold_s: float = HOLD_S) -> dict[str, Any]:
         settle = float(t[0] if out.size == 0 else t[out[-1] + 1])
     w2 = np.sum(tr.u_wheel**2, axis=1)
     energy = float(np.sum(0.5 * (w2[1:] + w2[:-1]) * np.diff(t)))
-    solve = [s["solve_time_s"] for s in tr.samples]
-    counts = Counter(s["status"] for s in tr.samples)
-    period = 1.0 / tr.info["control_rate_hz"]
-    st = _stats(solve)
     return {
         "world": tr.info["world"],
         "success": bool(settle is not None and t[-1] - settle >= hold_s),
@@ -889,6 +1130,16 @@ def trace_metrics(tr: Trace, hold_s: float = HOLD_S) -> dict[str, Any]:
                             float(np.nanmax(np.abs(tr.tau)))),
         "energy": energy,
         "energy_unit": "rad^2/s",
+        **_solve_metrics(tr),
+    }
+
+
+def _solve_metrics(tr: Trace) -> dict[str, Any]:
+    """Solve-time statistics, ``real_time`` (p99 < period), statuses and fallbacks."""
+    counts = Counter(s["status"] for s in tr.samples)
+    period = 1.0 / tr.info["control_rate_hz"]
+    st = _stats([s["solve_time_s"] for s in tr.samples])
+    return {
         "control_rate_hz": tr.info["control_rate_hz"],
         "control_period_s": period,
         "solve_time_s": st,
@@ -899,7 +1150,7 @@ def trace_metrics(tr: Trace, hold_s: float = HOLD_S) -> dict[str, Any]:
         "fallbacks": int(sum(v for k, v in counts.items() if "fallback" in k)),
         "parked_samples": int(sum(v for k, v in counts.items() if k.startswith("parked"))),
         "samples": len(tr.samples),
-        "t_final_s": float(t[-1]),
+        "t_final_s": float(tr.t[-1]),
     }
 
 
@@ -968,6 +1219,291 @@ def nmpc_regulate(start: Start, setup: Setup | None = None, *, world: str = "ide
     info = {k: v for k, v in tr.info.items() if k != "first_plan"}
     m.update({"gains": asdict(g), "solver": solver if solver == "ipopt" else
               f"{solver} ({qpsol})", "start": asdict(start), "world_info": info})
+    if keep_trace:
+        m["trace"] = tr
+    return m
+
+
+# --- turning: worlds, metrics, entry point -----------------------------------------------
+
+TURN_T_FINAL = 10.0
+TURN_RATE_HZ = 20.0
+
+
+@dataclass(frozen=True)
+class TurnSetup:
+    """What one turning run is: the ground, the speed, and what the controller is given.
+
+    Attributes:
+        mu: the plant's friction coefficient; speed: the set speed ``|v_Po|`` [m/s].
+        model_mu: the friction coefficient of the controller's tyre model and reference
+            (``None``: the plant's, i.e. the controller is GIVEN the ground; see the README).
+        robot: the plant's (and the model's) robot.
+    """
+
+    mu: float = 0.3
+    speed: float = 2.0
+    model_mu: float | None = None
+    robot: Any = None
+
+    def __post_init__(self) -> None:
+        from slipwmr.turning import MAX_SPEED
+
+        for k in ("mu", "speed", "model_mu"):
+            v = getattr(self, k)
+            if v is None and k == "model_mu":
+                continue
+            require(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, k, v,
+                    "must be > 0")
+        require(self.speed <= MAX_SPEED, "speed", self.speed, f"must be <= {fmt(MAX_SPEED)} m/s")
+        require(self.mu <= 2.0 and (self.model_mu or 1.0) <= 2.0, "mu", self.mu,
+                "must be <= 2 (a friction coefficient)")
+
+
+def turn_reference(setup: TurnSetup) -> dict[str, Any]:
+    """The controller's reference: :func:`slipwmr.optimal.steady_turn` on its tyre model
+    (``model_mu``), the robot world's wheel-speed and torque bounds."""
+    from slipwmr.optimal import steady_turn
+    from slipwmr.params import RobotParams
+    from slipwmr.turning import TyreParams
+
+    robot = setup.robot or RobotParams()
+    mu_m = setup.mu if setup.model_mu is None else setup.model_mu
+    return steady_turn(setup.speed, TyreParams(mu=mu_m), robot)
+
+
+def _turn_params(setup: TurnSetup, mu: float, eps_v: float | None = None
+                 ) -> NDArray[np.float64]:
+    from slipwmr.optimal import _full
+    from slipwmr.params import RobotParams
+    from slipwmr.turning import TyreParams
+
+    tyre = TyreParams(mu=mu) if eps_v is None else TyreParams(mu=mu, eps_v=eps_v)
+    return _full(setup.robot or RobotParams(), tyre)[1]
+
+
+def _turn_controller(setup: TurnSetup, ref: dict[str, Any], gains: TurnGains, ts: float,
+                     solver: str, qpsol: str, delay: int, w_max: float, du_max: float
+                     ) -> Nmpc:
+    mu_m = setup.mu if setup.model_mu is None else setup.model_mu
+    st = ref["state"]
+    z_ref = np.array([st["eta_dot"], st["v1"], st["v2"]])
+    u_ref = np.array([st["th1_dot"], st["th2_dot"]])
+    ctl = build_turn(_turn_params(setup, mu_m), z_ref, u_ref, ts, gains, solver=solver,
+                     delay=delay, w_max=w_max, du_max=du_max, qpsol=qpsol)
+    return ctl
+
+
+def run_turn_ideal(setup: TurnSetup, gains: TurnGains, *, rate_hz: float, t_final: float,
+                   solver: str = "ipopt", qpsol: str = "qrqp") -> Trace:
+    """The turning NMPC on its own model (:func:`turn_plant`, wheel speeds imposed, state
+    feedback, no delay), from straight driving at ``speed`` (wheels rolling)."""
+    from slipwmr.optimal import Bounds
+    from slipwmr.params import RobotParams
+    from slipwmr.stepper import Stepper
+
+    n_samples = _check_run(rate_hz, t_final)
+    ts = 1.0 / rate_hz
+    rb = setup.robot or RobotParams()
+    b = Bounds.robot_world()
+    a_max = b.tau_max / (rb.I_w + rb.m * rb.r**2 / 2)
+    ref = turn_reference(setup)
+    ctl = _turn_controller(setup, ref, gains, ts, solver, qpsol, 0, b.w_max, a_max * ts)
+    p = _turn_params(setup, setup.mu)
+    n_rec = max(1, round(ts / 0.005))  # rows every <= 5 ms
+    h_rec = ts / n_rec
+    stepper = Stepper(turn_plant(), h_rec, max(1, math.ceil(h_rec / 1e-3)), params=p)
+    v = setup.speed
+    x = np.array([0.0, 0.0, 0.0, 0.0, v, v])
+    ctl.u_prev = np.full(2, v / rb.r)
+    labels = tuple(_full_labels())
+    ts_, xs_, cs_ = [0.0], [np.r_[x, ctl.u_prev]], []
+    samples: list[dict[str, Any]] = []
+    for k in range(n_samples):
+        r = ctl.step(x[3:6])
+        samples.append({"t": k * ts, "solve_time_s": r.solve_time_s, "status": r.status,
+                        "iterations": r.iterations})
+        for j in range(n_rec):
+            cs_.append(r.u.copy())
+            x = stepper.step(x, r.u)
+            ts_.append(k * ts + (j + 1) * h_rec)
+            xs_.append(np.r_[x, r.u])
+        why = _diverged(np.r_[x, r.u], labels)
+        if why:
+            raise DivergenceError(f"turning NMPC ideal world diverged at t = {ts_[-1]:.3f} s:"
+                                  f" {why}", t=ts_[-1], state=x)
+    cs_.append(cs_[-1])
+    xa = np.array(xs_)
+    return Trace(np.array(ts_), xa, labels, xa[:, 6:8], np.array(cs_),
+                 np.full((len(ts_), 2), np.nan), samples,
+                 {"world": "ideal", "control_rate_hz": rate_hz, "delay_samples": 0,
+                  "rk4_step_s": h_rec / max(1, math.ceil(h_rec / 1e-3)),
+                  "plant": "model_full_rhs rows x0..v2, wheel speeds imposed (turn_plant)",
+                  "w_max_rad_s": b.w_max, "du_max_rad_s_per_sample": a_max * ts,
+                  "intervals": ctl.n, "init": ctl.init_record, "reference": ref,
+                  "p_plant": p.tolist(), "p_model": ctl.p_model[5:].tolist()})
+
+
+def run_turn_robot(setup: TurnSetup, gains: TurnGains, *, rate_hz: float, t_final: float,
+                   solver: str = "ipopt", qpsol: str = "qrqp", world: Any = None) -> Trace:
+    """The turning NMPC as the controller of the robot world (as :func:`run_robot`).
+
+    The plant is the robot world's turning plant (``full_plant``, Magic Formula tyre at
+    ``mu``, its ``eps_v``, ``TurningSim.substeps`` RK4 sub-steps per 1 ms tick, as the
+    ESC law's robot-world turn); the NMPC commands wheel speeds through the servo
+    ``robot_servo`` and reads ``eta', v1, v2`` as the ESC law does there (truth +
+    noise: ``lateral_source = "truth"``, since no sensor measures ``eta'``), one
+    computation delay predicted.
+    """
+    from slipwmr.params import RobotParams
+    from slipwmr.turning import TurningSim, TyreParams
+    from slipwmr.world.params import World
+    from slipwmr.world.run import RobotRegulation
+
+    n_samples = _check_run(rate_hz, t_final)
+    ts = 1.0 / rate_hz
+    w = world or World()
+    w = replace(w, sensors=replace(w.sensors, lateral_source="truth"))
+    rb = setup.robot or RobotParams()
+    v = setup.speed
+    w0 = v / rb.r
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, v, v, w0, w0, 0.0, 0.0])
+    cfg = RobotRegulation(robot=rb, tyre=TyreParams(mu=setup.mu), world=w)
+    loop, info = robot_world_loop(None, rate_hz, w, cfg, x0=x0,
+                                  substeps=int(TurningSim().substeps))
+    a = info["world"].actuators
+    delay = int(info["world"].control.delay_samples)
+    mu_m = setup.mu if setup.model_mu is None else setup.model_mu
+    a_max = min(a.tau_max / (rb.I_w + rb.m * rb.r**2 / 2), mu_m * rb.g / rb.r)
+    ref = turn_reference(setup)
+    ctl = _turn_controller(setup, ref, gains, ts, solver, qpsol, delay, a.w_max, a_max * ts)
+    ctl.u_prev = np.full(2, w0)
+    t, x, labels, uw, cm, tau, samples = _robot_samples(loop, info, ctl, n_samples, ts,
+                                                        slice(3, 6), cmd0=ctl.u_prev)
+    return Trace(t, x, labels, uw, cm, tau, samples,
+                 {"world": "robot", "control_rate_hz": rate_hz, "delay_samples": delay,
+                  "servo_rate_hz": a.servo_rate_hz, "rk4_substeps_per_tick": loop.substeps,
+                  "plant": "model_full_rhs (+ wheel angles), Magic Formula tyre",
+                  "sources": loop.sources, "settings": info["world"].as_dict(),
+                  "w_max_rad_s": a.w_max, "du_max_rad_s_per_sample": a_max * ts,
+                  "intervals": ctl.n, "init": ctl.init_record, "reference": ref,
+                  "p_model": ctl.p_model[5:].tolist()})
+
+
+def _full_labels() -> tuple[str, ...]:
+    from slipwmr import generated as gen
+
+    return tuple(gen.describe("model_full_rhs").input("x").labels)
+
+
+def turn_trace_metrics(tr: Trace, setup: TurnSetup) -> dict[str, Any]:
+    """The ESC law's turning metrics (:func:`slipwmr.turning.turning_metrics`' names) of
+    an NMPC run, plus the solve-time statistics.
+
+    Over the run's last half: the circle fitted to the centre of mass ``x_c, y_c``
+    (``radius_over_limit`` = radius / ``m v^2 / F3_peak`` at the set speed), the mean
+    ``|F3|`` over the plant's peak, the mean forward speed ``(v1 + v2) / 2`` and the mean
+    speed of ``P_o`` ``sqrt(eta'^2 + v^2)`` (what the reference holds); the rms errors of
+    both against the set speed over the whole run.
+    """
+    from slipwmr import generated as gen
+    from slipwmr.params import RobotParams
+    from slipwmr.turning import TyreParams, circle_radius, tyre_peaks
+
+    robot = setup.robot or RobotParams()
+    peaks = tyre_peaks(TyreParams(mu=setup.mu), robot)
+    sig_f = gen.load("turning_signals")
+    lab = list(gen.describe("turning_signals").output("sig").labels)
+    x8 = tr.x[:, :8]
+    n = x8.shape[0]
+    p = _turn_params(setup, setup.mu)
+    sig = np.asarray(sig_f.map(n)(x8.T, np.zeros((3, n)), np.zeros((2, n)),
+                                  np.tile(p[:, None], n),
+                                  np.zeros((gen.load("turning_signals").numel_in(4), n))))
+    col = {k: sig[i] for i, k in enumerate(lab)}
+    t = tr.t
+    half = t >= t[-1] / 2
+    v_fwd = col["v"]
+    v_po = np.hypot(x8[:, 3], v_fwd)
+    limit = robot.m * setup.speed**2 / peaks.f3_peak_N
+    radius = circle_radius(col["x_c"][half], col["y_c"][half])
+    ref = tr.info.get("reference") or {}
+    out = {
+        "task": "turn", "world": tr.info["world"], "mu": setup.mu, "speed_m_s": setup.speed,
+        "model_mu": setup.mu if setup.model_mu is None else setup.model_mu,
+        "f3_peak_N": peaks.f3_peak_N, "radius_limit_m": limit,
+        "steady_radius_m": radius, "radius_over_limit": radius / limit,
+        "f3_steady_over_peak": float(np.mean(np.abs(col["F3"][half])) / peaks.f3_peak_N),
+        "f3_min_over_peak_last_half": float(np.min(np.abs(col["F3"][half]))
+                                            / peaks.f3_peak_N),
+        "steady_slip_angle_rad": float(np.mean(col["sa"][half])),
+        "mean_speed_last_half_m_s": float(np.mean(v_fwd[half])),
+        "mean_speed_Po_last_half_m_s": float(np.mean(v_po[half])),
+        "speed_rms_error_m_s": float(np.sqrt(np.mean((v_fwd - setup.speed) ** 2))),
+        "speed_Po_rms_error_m_s": float(np.sqrt(np.mean((v_po - setup.speed) ** 2))),
+        "speed_Po_rms_error_last_half_m_s": float(np.sqrt(np.mean(
+            (v_po[half] - setup.speed) ** 2))),
+        "peak_wheel_speed_rad_s": float(np.max(np.abs(tr.u_wheel))),
+        "peak_torque_N_m": (None if np.all(np.isnan(tr.tau)) else
+                            float(np.nanmax(np.abs(tr.tau)))),
+        "reference_radius_over_limit": ref.get("radius_over_tyre_limit"),
+        "reference_state": ref.get("state"),
+    }
+    out.update(_solve_metrics(tr))
+    return out
+
+
+def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
+              model_mu: float | None = None, gains: Mapping[str, float] | None = None,
+              t_final: float = TURN_T_FINAL, rate_hz: float = TURN_RATE_HZ,
+              solver: str = "ipopt", qpsol: str = "qrqp", robot_world: Any = None,
+              raise_errors: bool = False, keep_trace: bool = False) -> dict[str, Any]:
+    """Turn as sharply as the ground allows at ``speed`` with the tracking NMPC.
+
+    From straight driving at ``speed`` (wheels rolling), the NMPC tracks the steady
+    turn of :func:`turn_reference` (see :func:`build_turn`).
+
+    Args:
+        mu: the plant's friction coefficient; speed: the set speed [m/s].
+        world: ``"ideal"`` (:func:`run_turn_ideal`) or ``"robot"``
+            (:func:`run_turn_robot`).
+        model_mu: the controller's friction coefficient (default: the plant's).
+        gains: overrides of :class:`TurnGains` by name.
+        t_final, rate_hz, solver, qpsol, robot_world, raise_errors, keep_trace: as
+            :func:`nmpc_regulate`.
+
+    Returns:
+        :func:`turn_trace_metrics` plus ``gains``, ``solver``, ``world_info``; a failure
+        (unless ``raise_errors``): ``success = False`` and ``error``.
+
+    Raises:
+        InvalidParameterError: bad options (always raised).
+    """
+    require(world in WORLD_NAMES, "world", world, f"must be one of {list(WORLD_NAMES)}")
+    require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
+    require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
+    g = TurnGains.from_mapping(gains)
+    setup = TurnSetup(mu=mu, speed=speed, model_mu=model_mu)
+    _check_run(rate_hz, t_final)
+    try:
+        if world == "ideal":
+            tr = run_turn_ideal(setup, g, rate_hz=rate_hz, t_final=t_final, solver=solver,
+                                qpsol=qpsol)
+        else:
+            tr = run_turn_robot(setup, g, rate_hz=rate_hz, t_final=t_final, solver=solver,
+                                qpsol=qpsol, world=robot_world)
+    except (OptimalControlError, DivergenceError) as exc:
+        if raise_errors:
+            raise
+        return {"task": "turn", "world": world, "mu": mu, "speed_m_s": speed,
+                "success": False, "error": str(exc), "error_type": type(exc).__name__,
+                "radius_over_limit": None, "f3_steady_over_peak": None,
+                "solve_time_p99_s": None, "gains": asdict(g), "solver": solver}
+    m = turn_trace_metrics(tr, setup)
+    m["success"] = True
+    m.update({"gains": asdict(g), "solver": solver if solver == "ipopt" else
+              f"{solver} ({qpsol})", "world_info": {k: v for k, v in tr.info.items()
+                                                   if k != "reference"}})
     if keep_trace:
         m["trace"] = tr
     return m
