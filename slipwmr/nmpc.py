@@ -193,7 +193,7 @@ class TurnGains:
     horizon_s: float = 0.5
     q_eta: float = 10.0
     q_v: float = 10.0
-    r_u: float = 1e-3
+    r_u: float = 0.1
     r_du: float = 1e-3
     q_terminal: float = 1.0
     substeps: int = 1
@@ -1239,17 +1239,28 @@ class TurnSetup:
         model_mu: the friction coefficient of the controller's tyre model and reference
             (``None``: the plant's, i.e. the controller is GIVEN the ground; see the README).
         robot: the plant's (and the model's) robot.
+        reference: ``"peak"`` or ``"tightest"`` (:func:`steady_turn_multistart`).
+        speed_of: the speed held, ``"forward"`` (``(v1 + v2) / 2``, the ESC law's) or
+            ``"Po"`` (``|v_Po|``).
+        model_eps_v: the speed regularisation of the controller's tyre model [m/s]
+            (the plant's is ``TyreParams``' 1 mm/s): measured at the model's 1 mm/s, the
+            runs whose inner wheel reverses (1 m/s on mu 0.5 and 0.7) fell into a
+            fallback and settled on a wrong circle (inner wheel at -22 rad/s); 5 cm/s
+            (:data:`IDEAL_EPS_V`) smooths the slip where a wheel's ground speed crosses 0.
     """
 
     mu: float = 0.3
     speed: float = 2.0
     model_mu: float | None = None
     robot: Any = None
+    reference: str = "peak"
+    speed_of: str = "forward"
+    model_eps_v: float = IDEAL_EPS_V
 
     def __post_init__(self) -> None:
         from slipwmr.turning import MAX_SPEED
 
-        for k in ("mu", "speed", "model_mu"):
+        for k in ("mu", "speed", "model_mu", "model_eps_v"):
             v = getattr(self, k)
             if v is None and k == "model_mu":
                 continue
@@ -1258,18 +1269,141 @@ class TurnSetup:
         require(self.speed <= MAX_SPEED, "speed", self.speed, f"must be <= {fmt(MAX_SPEED)} m/s")
         require(self.mu <= 2.0 and (self.model_mu or 1.0) <= 2.0, "mu", self.mu,
                 "must be <= 2 (a friction coefficient)")
+        require(self.reference in REFERENCES, "reference", self.reference,
+                f"must be one of {list(REFERENCES)}")
+        require(self.speed_of in SPEEDS, "speed_of", self.speed_of,
+                f"must be one of {list(SPEEDS)}")
 
 
 def turn_reference(setup: TurnSetup) -> dict[str, Any]:
-    """The controller's reference: :func:`slipwmr.optimal.steady_turn` on its tyre model
-    (``model_mu``), the robot world's wheel-speed and torque bounds."""
-    from slipwmr.optimal import steady_turn
+    """The controller's reference: the tightest steady circle at ``speed`` on its tyre
+    model (``model_mu``) under the robot world's bounds (:func:`steady_turn_multistart`)."""
+    from slipwmr.optimal import Bounds
     from slipwmr.params import RobotParams
-    from slipwmr.turning import TyreParams
 
     robot = setup.robot or RobotParams()
     mu_m = setup.mu if setup.model_mu is None else setup.model_mu
-    return steady_turn(setup.speed, TyreParams(mu=mu_m), robot)
+    return steady_turn_multistart(setup.speed, mu_m, robot, Bounds.robot_world(),
+                                  setup.reference, setup.speed_of, setup.model_eps_v)
+
+
+#: the multi-start's guesses: lateral speed ``eta' = -s * speed`` (0: no drift) and the
+#: radius ``k * m v^2 / F3_peak`` (1.3 is :func:`slipwmr.optimal.steady_turn`'s own)
+STEADY_GUESSES: tuple[tuple[float, float], ...] = (
+    (0.0, 1.3), (0.1, 1.3), (0.3, 1.0), (0.5, 0.8), (0.7, 0.8), (0.3, 3.0), (0.0, 3.0))
+
+
+#: the turning NMPC's references (:func:`steady_turn_multistart`)
+REFERENCES: tuple[str, ...] = ("peak", "tightest")
+#: the speed a steady turn holds: the forward speed ``(v1 + v2) / 2`` or ``|v_Po|``
+SPEEDS: tuple[str, ...] = ("forward", "Po")
+#: weight of the wheel slips ``(r th' - v_i)^2`` [s/m^2 per 1/s of yaw rate] beside the
+#: yaw rate in :func:`steady_turn_multistart` (picks the least-slip branch; measured at
+#: mu = 0.3, 2 m/s: the yaw rate within 1e-4 of the unweighted optimum)
+STEADY_SLIP_WEIGHT = 1e-3
+
+
+def steady_turn_multistart(speed: float, mu: float, robot: Any, bounds: Any,
+                           reference: str = "peak", speed_of: str = "forward",
+                           eps_v: float | None = None) -> dict[str, Any]:
+    """:func:`slipwmr.optimal.steady_turn`'s problem (the tightest steady left circle of
+    ``P_o`` at ``|v_Po| = speed`` on ``model_full_rhs``: equilibrium, torque and
+    wheel-speed bounds, yaw rate maximised) from each guess of :data:`STEADY_GUESSES`;
+    the largest yaw rate among the solved ones (the best objective).
+
+    ``eps_v``: the tyre's speed regularisation (default: ``TyreParams``'s).
+    ``speed_of = "forward"`` (default) holds the forward speed ``v = (v1 + v2) / 2`` at
+    ``speed`` instead, the speed the ESC law holds and its metrics judge (``"Po"``:
+    ``|v_Po|``, steady_turn's).
+
+    ``reference = "tightest"``: that problem as posed (the box ``-v <= eta', v1, v2 <=
+    2 v`` of ``steady_turn``; a wider box, ``|eta'| <= v`` and ``|v_i| <= v + r w_max``,
+    for ``"peak"``). ``"peak"`` adds ``|sa| <= |sa_peak|`` and ``|sr_i| <=
+    sr_peak`` (each tyre at most at its force peak, no sliding past it; ours): without
+    it the optimum is a drift far past the lateral peak (``sa = -0.75`` rad at mu = 0.3,
+    2 m/s) whose circle is inside the lateral tyre limit only because the Magic Formula
+    here has no combined slip (the wheels' longitudinal peaks add to the lateral one).
+
+    Ours: ``steady_turn`` from its one guess returns a pivot about the inner wheel at
+    ``mu`` 0.5 and 0.7, 1 m/s (1.17 and 1.65 x the tyre limit; the drift found here is
+    tighter) and fails at ``mu = 0.7``, 2 m/s (measured).
+
+    Raises:
+        OptimalControlError: no guess solved.
+    """
+    import casadi as ca
+
+    from slipwmr.optimal import SUCCESS, _full, _ipopt_opts
+    from slipwmr.turning import TyreParams, tyre_peaks
+
+    tyre = TyreParams(mu=mu) if eps_v is None else TyreParams(mu=mu, eps_v=eps_v)
+    rhs, p, _ = _full(robot, tyre)
+    limit = robot.m * speed**2 / tyre_peaks(tyre, robot).f3_peak_N
+    z, tau = ca.MX.sym("z", 5), ca.MX.sym("tau", 2)
+    xd = rhs(ca.vertcat(0, 0, 0, z), tau, p)
+    require(speed_of in SPEEDS, "speed_of", speed_of, f"must be one of {list(SPEEDS)}")
+    held = xd[0] ** 2 + xd[1] ** 2 - speed**2 if speed_of == "Po" else (z[1] + z[2]) / 2 - speed
+    g = ca.vertcat(xd[3:], held, xd[2])
+    lbg = [0.0] * 6 + [0.0]
+    ubg = [0.0] * 6 + [math.inf]
+    require(reference in REFERENCES, "reference", reference,
+            f"must be one of {list(REFERENCES)}")
+    peaks = tyre_peaks(tyre, robot)
+    if reference == "peak":
+        from slipwmr import generated as gen
+
+        sl = gen.load("model_full_forces")(ca.vertcat(0, 0, 0, z), p)[3:6]  # sr1, sr2, sa
+        g = ca.vertcat(g, sl)
+        lbg += [-peaks.sr_peak, -peaks.sr_peak, -abs(peaks.sa_peak)]
+        ubg += [peaks.sr_peak, peaks.sr_peak, abs(peaks.sa_peak)]
+    # "tightest": steady_turn's box (measured without it: a spin in place at 22 rad/s,
+    # P_o on a 4.5 cm circle at 1 m/s, the wheels at their 60 rad/s bound); "peak": the
+    # slip bounds hold the wheels, and the box would cap the yaw rate at v / b (at 1 m/s
+    # on mu 0.5 and 0.7 a pivot about the inner wheel, 1.17 and 1.65 x the tyre limit)
+    vmax = 2 * speed if reference == "tightest" else speed + robot.r * bounds.w_max
+    lbx = [-speed, -vmax, -vmax] + [-bounds.w_max] * 2 + [-bounds.tau_max] * 2
+    ubx = [vmax if reference == "tightest" else speed, vmax, vmax] + [bounds.w_max] * 2 + [
+        bounds.tau_max] * 2
+    # the yaw rate, and among equal yaw rates the smaller wheel slips (the equilibria
+    # come in branches with an inner wheel spinning at the same force)
+    slip = (robot.r * z[3] - z[1]) ** 2 + (robot.r * z[4] - z[2]) ** 2
+    solver = ca.nlpsol("steady_turn_ms", "ipopt", {
+        "x": ca.vertcat(z, tau), "f": -xd[2] + STEADY_SLIP_WEIGHT * slip, "g": g},
+        _ipopt_opts())
+    yaw_f = ca.Function("yaw", [z, tau], [xd[2]])
+    best: dict[str, Any] | None = None
+    tried = []
+    t0 = time.perf_counter()
+    for s_lat, k in STEADY_GUESSES:
+        w = speed / (k * limit)
+        eta = -s_lat * speed
+        v = math.sqrt(max(speed**2 - eta**2, 0.0))
+        guess = [eta, v + w * robot.b, v - w * robot.b, (v + w * robot.b) / robot.r,
+                 (v - w * robot.b) / robot.r, 0.0, 0.0]
+        sol = solver(x0=guess, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        status = str(solver.stats()["return_status"])
+        xv = np.asarray(sol["x"]).ravel()
+        yaw = float(yaw_f(xv[:5], xv[5:]))
+        fv = float(sol["f"])
+        tried.append({"guess": [s_lat, k], "status": status, "yaw_rate_rad_s": yaw})
+        if status in SUCCESS and yaw > 0 and (best is None or fv < best["f"]):
+            best = {"yaw_rate_rad_s": yaw, "x": xv, "guess": [s_lat, k], "f": fv}
+    wall = time.perf_counter() - t0
+    if best is None:
+        raise OptimalControlError(f"steady turn at {fmt(speed)} m/s, mu = {fmt(mu)}: no "
+                                  f"guess solved ({tried})", status="no_guess_solved",
+                                  stats={"tried": tried})
+    xv, yaw = best["x"], best["yaw_rate_rad_s"]
+    radius = math.hypot(xv[0], (xv[1] + xv[2]) / 2) / yaw  # |v_Po| / yaw rate
+    return {"problem": "steady_turn_multistart", "plant": "model_full_rhs",
+            "reference": reference, "speed_of": speed_of, "speed_m_s": speed, "mu": mu,
+            "radius_m": radius,
+            "yaw_rate_rad_s": yaw,
+            "tyre_limit_radius_m": limit, "radius_over_tyre_limit": radius / limit,
+            "state": dict(zip(("eta_dot", "v1", "v2", "th1_dot", "th2_dot"),
+                              xv[:5].tolist(), strict=True)),
+            "torques_N_m": xv[5:].tolist(), "guess": best["guess"], "tried": tried,
+            "solve_time_s": wall, "bounds": asdict(bounds)}
 
 
 def _turn_params(setup: TurnSetup, mu: float, eps_v: float | None = None
@@ -1289,7 +1423,8 @@ def _turn_controller(setup: TurnSetup, ref: dict[str, Any], gains: TurnGains, ts
     st = ref["state"]
     z_ref = np.array([st["eta_dot"], st["v1"], st["v2"]])
     u_ref = np.array([st["th1_dot"], st["th2_dot"]])
-    ctl = build_turn(_turn_params(setup, mu_m), z_ref, u_ref, ts, gains, solver=solver,
+    ctl = build_turn(_turn_params(setup, mu_m, setup.model_eps_v), z_ref, u_ref, ts, gains,
+                     solver=solver,
                      delay=delay, w_max=w_max, du_max=du_max, qpsol=qpsol)
     return ctl
 
@@ -1341,7 +1476,8 @@ def run_turn_ideal(setup: TurnSetup, gains: TurnGains, *, rate_hz: float, t_fina
                   "plant": "model_full_rhs rows x0..v2, wheel speeds imposed (turn_plant)",
                   "w_max_rad_s": b.w_max, "du_max_rad_s_per_sample": a_max * ts,
                   "intervals": ctl.n, "init": ctl.init_record, "reference": ref,
-                  "p_plant": p.tolist(), "p_model": ctl.p_model[5:].tolist()})
+                  "p_plant": p.tolist(), "p_model": ctl.p_model[5:].tolist(),
+                  "first_plan": ctl.first})
 
 
 def run_turn_robot(setup: TurnSetup, gains: TurnGains, *, rate_hz: float, t_final: float,
@@ -1387,7 +1523,7 @@ def run_turn_robot(setup: TurnSetup, gains: TurnGains, *, rate_hz: float, t_fina
                   "sources": loop.sources, "settings": info["world"].as_dict(),
                   "w_max_rad_s": a.w_max, "du_max_rad_s_per_sample": a_max * ts,
                   "intervals": ctl.n, "init": ctl.init_record, "reference": ref,
-                  "p_model": ctl.p_model[5:].tolist()})
+                  "p_model": ctl.p_model[5:].tolist(), "first_plan": ctl.first})
 
 
 def _full_labels() -> tuple[str, ...]:
@@ -1403,8 +1539,8 @@ def turn_trace_metrics(tr: Trace, setup: TurnSetup) -> dict[str, Any]:
     Over the run's last half: the circle fitted to the centre of mass ``x_c, y_c``
     (``radius_over_limit`` = radius / ``m v^2 / F3_peak`` at the set speed), the mean
     ``|F3|`` over the plant's peak, the mean forward speed ``(v1 + v2) / 2`` and the mean
-    speed of ``P_o`` ``sqrt(eta'^2 + v^2)`` (what the reference holds); the rms errors of
-    both against the set speed over the whole run.
+    speed of ``P_o`` ``sqrt(eta'^2 + v^2)``; the rms errors of both against the set
+    speed over the whole run, and of the held one (``speed_of``) over the last half.
     """
     from slipwmr import generated as gen
     from slipwmr.params import RobotParams
@@ -1431,18 +1567,23 @@ def turn_trace_metrics(tr: Trace, setup: TurnSetup) -> dict[str, Any]:
     out = {
         "task": "turn", "world": tr.info["world"], "mu": setup.mu, "speed_m_s": setup.speed,
         "model_mu": setup.mu if setup.model_mu is None else setup.model_mu,
+        "reference": setup.reference, "speed_of": setup.speed_of,
         "f3_peak_N": peaks.f3_peak_N, "radius_limit_m": limit,
         "steady_radius_m": radius, "radius_over_limit": radius / limit,
         "f3_steady_over_peak": float(np.mean(np.abs(col["F3"][half])) / peaks.f3_peak_N),
         "f3_min_over_peak_last_half": float(np.min(np.abs(col["F3"][half]))
                                             / peaks.f3_peak_N),
         "steady_slip_angle_rad": float(np.mean(col["sa"][half])),
+        "steady_slip_ratios": [float(np.mean(col["sr1"][half])),
+                               float(np.mean(col["sr2"][half]))],
+        "steady_wheel_speeds_rad_s": [float(np.mean(tr.u_wheel[half, 0])),
+                                      float(np.mean(tr.u_wheel[half, 1]))],
         "mean_speed_last_half_m_s": float(np.mean(v_fwd[half])),
         "mean_speed_Po_last_half_m_s": float(np.mean(v_po[half])),
         "speed_rms_error_m_s": float(np.sqrt(np.mean((v_fwd - setup.speed) ** 2))),
         "speed_Po_rms_error_m_s": float(np.sqrt(np.mean((v_po - setup.speed) ** 2))),
-        "speed_Po_rms_error_last_half_m_s": float(np.sqrt(np.mean(
-            (v_po[half] - setup.speed) ** 2))),
+        "held_speed_rms_error_last_half_m_s": float(np.sqrt(np.mean(
+            ((v_fwd if setup.speed_of == "forward" else v_po)[half] - setup.speed) ** 2))),
         "peak_wheel_speed_rad_s": float(np.max(np.abs(tr.u_wheel))),
         "peak_torque_N_m": (None if np.all(np.isnan(tr.tau)) else
                             float(np.nanmax(np.abs(tr.tau)))),
@@ -1454,7 +1595,8 @@ def turn_trace_metrics(tr: Trace, setup: TurnSetup) -> dict[str, Any]:
 
 
 def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
-              model_mu: float | None = None, gains: Mapping[str, float] | None = None,
+              model_mu: float | None = None, reference: str = "peak",
+              speed_of: str = "forward", gains: Mapping[str, float] | None = None,
               t_final: float = TURN_T_FINAL, rate_hz: float = TURN_RATE_HZ,
               solver: str = "ipopt", qpsol: str = "qrqp", robot_world: Any = None,
               raise_errors: bool = False, keep_trace: bool = False) -> dict[str, Any]:
@@ -1468,6 +1610,8 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
         world: ``"ideal"`` (:func:`run_turn_ideal`) or ``"robot"``
             (:func:`run_turn_robot`).
         model_mu: the controller's friction coefficient (default: the plant's).
+        reference: ``"peak"`` (default) or ``"tightest"`` (:func:`steady_turn_multistart`).
+        speed_of: ``"forward"`` (default, the ESC law's) or ``"Po"`` (:class:`TurnSetup`).
         gains: overrides of :class:`TurnGains` by name.
         t_final, rate_hz, solver, qpsol, robot_world, raise_errors, keep_trace: as
             :func:`nmpc_regulate`.
@@ -1483,7 +1627,8 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
     require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
     require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
     g = TurnGains.from_mapping(gains)
-    setup = TurnSetup(mu=mu, speed=speed, model_mu=model_mu)
+    setup = TurnSetup(mu=mu, speed=speed, model_mu=model_mu, reference=reference,
+                      speed_of=speed_of)
     _check_run(rate_hz, t_final)
     try:
         if world == "ideal":
@@ -1503,7 +1648,7 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
     m["success"] = True
     m.update({"gains": asdict(g), "solver": solver if solver == "ipopt" else
               f"{solver} ({qpsol})", "world_info": {k: v for k, v in tr.info.items()
-                                                   if k != "reference"}})
+                                                   if k not in ("reference", "first_plan")}})
     if keep_trace:
         m["trace"] = tr
     return m
@@ -1532,17 +1677,31 @@ def write_trajectory(tr: Trace, path: Path, every: int = 1) -> None:
 def add_parser(subparsers: Any) -> None:
     """Register ``slipwmr nmpc``."""
     p = subparsers.add_parser(
-        "nmpc", help="park with the NMPC (metrics.json, trajectory.csv, solves.csv)",
-        description="Nonlinear MPC (CasADi, multiple shooting on the emitted design plant) "
-                    "parking the robot at the goal, in the ideal or the robot world; "
+        "nmpc", help="park (or turn, --task turn) with the NMPC (metrics.json, "
+                     "trajectory.csv, solves.csv)",
+        description="Nonlinear MPC (CasADi, multiple shooting on emitted models) parking "
+                    "the robot at the goal (--task park, the design plant) or turning as "
+                    "sharply as the ground allows at a speed (--task turn, tracking the "
+                    "steady turn on model_full_rhs), in the ideal or the robot world; "
                     "records every sample's solve time.")
     d = Start()
+    p.add_argument("--task", choices=("park", "turn"), default="park")
     p.add_argument("--world", choices=WORLD_NAMES, default="ideal")
-    p.add_argument("--x0", type=float, default=d.x0)
-    p.add_argument("--y0", type=float, default=d.y0)
-    p.add_argument("--phi0", type=float, default=d.phi0)
-    p.add_argument("--t-final", type=float, default=DEFAULT_T_FINAL, help="horizon [s]")
-    p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, help="control rate [Hz]")
+    p.add_argument("--x0", type=float, default=None, help=f"park: start x [m] ({d.x0})")
+    p.add_argument("--y0", type=float, default=None, help=f"park: start y [m] ({d.y0})")
+    p.add_argument("--phi0", type=float, default=None,
+                   help=f"park: start heading [rad] ({d.phi0})")
+    p.add_argument("--mu", type=float, default=None, help="turn: friction coefficient (0.3)")
+    p.add_argument("--speed", type=float, default=None, help="turn: set speed [m/s] (2)")
+    p.add_argument("--model-mu", type=float, default=None,
+                   help="turn: the controller's friction coefficient (default: --mu)")
+    p.add_argument("--reference", choices=REFERENCES, default=None,
+                   help="turn: the steady turn tracked (peak: slips within the tyre's "
+                        "peaks, default; tightest: any slip)")
+    p.add_argument("--t-final", type=float, default=None,
+                   help=f"horizon [s] (park {DEFAULT_T_FINAL:g}, turn {TURN_T_FINAL:g})")
+    p.add_argument("--rate", type=float, default=None,
+                   help=f"control rate [Hz] (park {DEFAULT_RATE_HZ:g}, turn {TURN_RATE_HZ:g})")
     p.add_argument("--solver", choices=SOLVERS, default="ipopt",
                    help="ipopt (full solve), sqp (sqpmethod, full solve), rti (one SQP step)")
     p.add_argument("--qpsol", choices=("qrqp", "osqp"), default="qrqp",
@@ -1552,34 +1711,73 @@ def add_parser(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    """``slipwmr nmpc``: run and write the folder atomically."""
-    from slipwmr.outputs import atomic_output_dir, check_output_target, dumps_json
+def _write_run(out: Path, m: dict[str, Any], tr: Trace, every: int) -> None:
+    from slipwmr.outputs import atomic_output_dir, dumps_json
 
-    out = Path(args.out)
-    check_output_target(out)
-    start = Start(args.x0, args.y0, args.phi0)
-    gains = {} if args.horizon is None else {"horizon_s": args.horizon}
-    NmpcGains.from_mapping(gains)
-    _check_run(args.rate, args.t_final)
-    m = nmpc_regulate(start, world=args.world, gains=gains, t_final=args.t_final,
-                      rate_hz=args.rate, solver=args.solver, qpsol=args.qpsol,
-                      raise_errors=True, keep_trace=True)
-    tr: Trace = m.pop("trace")
     with atomic_output_dir(out) as tmp:
         (Path(tmp) / "metrics.json").write_text(dumps_json(m))
-        write_trajectory(tr, Path(tmp) / "trajectory.csv",
-                         every=10 if args.world == "robot" else 1)
+        write_trajectory(tr, Path(tmp) / "trajectory.csv", every=every)
         with (Path(tmp) / "solves.csv").open("w", newline="") as fh:
             wr = csv.writer(fh)
             wr.writerow(["t [s]", "solve_time [s]", "iterations [1]", "status"])
             for s in tr.samples:
                 wr.writerow([f"{s['t']:.6g}", f"{s['solve_time_s']:.6g}", s["iterations"],
                              s["status"]])
+
+
+def _solve_line(m: dict[str, Any], rate: float) -> str:
     st = m["solve_time_s"]
-    print(f"nmpc ({m['solver']}, {args.world} world, {args.rate:g} Hz): settle "
+    return (f"solve time median {st['median'] * 1e3:.1f} ms, p99 {st['p99'] * 1e3:.1f} ms, "
+            f"max {st['max'] * 1e3:.1f} ms (period {1e3 / rate:.0f} ms); {m['fallbacks']} "
+            "fallbacks")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``slipwmr nmpc``: run and write the folder atomically."""
+    from slipwmr.outputs import check_output_target
+
+    out = Path(args.out)
+    check_output_target(out)
+    task = getattr(args, "task", "park")
+    wrong = [f"--{k.replace('_', '-')}" for k in
+             (("mu", "speed", "model_mu", "reference") if task == "park"
+              else ("x0", "y0", "phi0"))
+             if getattr(args, k, None) is not None]
+    if wrong:
+        raise InvalidParameterError(f"{', '.join(wrong)} do(es) not apply to --task {task}")
+    gains = {} if args.horizon is None else {"horizon_s": args.horizon}
+    if task == "turn":
+        rate = TURN_RATE_HZ if args.rate is None else args.rate
+        t_final = TURN_T_FINAL if args.t_final is None else args.t_final
+        TurnGains.from_mapping(gains)
+        _check_run(rate, t_final)
+        mu = 0.3 if args.mu is None else args.mu
+        speed = 2.0 if args.speed is None else args.speed
+        m = nmpc_turn(mu, speed, world=args.world, model_mu=args.model_mu,
+                      reference=args.reference or "peak", gains=gains,
+                      t_final=t_final, rate_hz=rate, solver=args.solver, qpsol=args.qpsol,
+                      raise_errors=True, keep_trace=True)
+        tr: Trace = m.pop("trace")
+        _write_run(out, m, tr, every=10 if args.world == "robot" else 1)
+        print(f"nmpc --task turn ({m['solver']}, {args.world} world, {rate:g} Hz): mu "
+              f"{fmt(mu)}, v {fmt(speed)} m/s: radius {m['steady_radius_m']:.4g} m = "
+              f"{m['radius_over_limit']:.4f} x tyre limit, |F3| "
+              f"{m['f3_steady_over_peak']:.4f} x peak, speed of P_o "
+              f"{m['mean_speed_Po_last_half_m_s']:.4g} m/s; {_solve_line(m, rate)} -> {out}")
+        return 0
+    d = Start()
+    start = Start(*(d_ if v is None else v for v, d_ in
+                    ((args.x0, d.x0), (args.y0, d.y0), (args.phi0, d.phi0))))
+    rate = DEFAULT_RATE_HZ if args.rate is None else args.rate
+    t_final = DEFAULT_T_FINAL if args.t_final is None else args.t_final
+    NmpcGains.from_mapping(gains)
+    _check_run(rate, t_final)
+    m = nmpc_regulate(start, world=args.world, gains=gains, t_final=t_final,
+                      rate_hz=rate, solver=args.solver, qpsol=args.qpsol,
+                      raise_errors=True, keep_trace=True)
+    tr = m.pop("trace")
+    _write_run(out, m, tr, every=10 if args.world == "robot" else 1)
+    print(f"nmpc ({m['solver']}, {args.world} world, {rate:g} Hz): settle "
           f"{m['settle_time_s']} s, final {m['final_pos_err_m']:.3g} m / "
-          f"{m['final_phi_err_rad']:.3g} rad, solve time median {st['median'] * 1e3:.1f} ms, "
-          f"p99 {st['p99'] * 1e3:.1f} ms, max {st['max'] * 1e3:.1f} ms "
-          f"(period {1e3 / args.rate:.0f} ms); {m['fallbacks']} fallbacks -> {out}")
+          f"{m['final_phi_err_rad']:.3g} rad, {_solve_line(m, rate)} -> {out}")
     return 0

@@ -133,6 +133,12 @@ def test_failed_first_solve_is_a_typed_error() -> None:
     (["--horizon", "0"], "nmpc.horizon_s"),
     (["--solver", "newton"], "invalid choice"),
     (["--world", "moon"], "invalid choice"),
+    (["--task", "turn", "--mu", "-1"], "mu"),
+    (["--task", "turn", "--speed", "0"], "speed"),
+    (["--task", "turn", "--model-mu", "nan"], "model_mu"),
+    (["--task", "turn", "--x0", "1"], "does not apply to --task turn"),
+    (["--mu", "0.5"], "does not apply to --task park"),
+    (["--task", "fly"], "invalid choice"),
 ])
 def test_bad_options_exit_2_and_write_nothing(tmp_path: Path, capsys: Any, argv: list[str],
                                               message: str) -> None:
@@ -171,3 +177,123 @@ def test_robot_world_reaches_the_goal_in_real_time(tmp_path: Path) -> None:
     rows = (out / "solves.csv").read_text().splitlines()
     assert len(rows) == m["samples"] + 1
     assert math.isclose(m["t_final_s"], 12.0)
+
+
+# --- the turning NMPC ----------------------------------------------------------------------
+
+
+def test_turn_model_is_the_full_plants_body_rows_with_wheel_speed_inputs() -> None:
+    """The prediction model drops nothing but the wheels' own dynamics: the body rows of
+    ``model_full_rhs`` read neither the torques nor the pose."""
+    import casadi as ca
+
+    f = gen.load("model_full_rhs")
+    x, u, p = ca.SX.sym("x", 8), ca.SX.sym("u", 2), ca.SX.sym("p", f.numel_in(2))
+    xd = f(x, u, p)
+    for i in range(3, 6):
+        assert not ca.depends_on(xd[i], u) and not ca.depends_on(xd[i], x[:3])
+    pv = nmpc._turn_params(nmpc.TurnSetup(mu=0.5), 0.5)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        xr = np.r_[rng.normal(size=3), rng.uniform(-1, 1), rng.uniform(1, 3, 2),
+                   rng.uniform(5, 30, 2)]
+        full = np.asarray(f(xr, rng.normal(size=2), pv)).ravel()
+        np.testing.assert_allclose(np.asarray(nmpc.turn_model()(xr[3:6], xr[6:8], pv)).ravel(),
+                                   full[3:6], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(nmpc.turn_plant()(xr[:6], xr[6:8], pv)).ravel(),
+                                   full[:6], rtol=1e-12, atol=1e-12)
+
+
+def test_turn_first_plan_agrees_with_a_replay_of_the_emitted_model() -> None:
+    """One Radau IIA step per 50 ms interval against CVODES, from straight driving at
+    2 m/s into the drift of the reference (mu = 0.3): the prediction is the model's."""
+    import casadi as ca
+
+    setup = nmpc.TurnSetup(mu=0.3, speed=2.0)
+    ref = nmpc.turn_reference(setup)
+    ctl = nmpc._turn_controller(setup, ref, nmpc.TurnGains(), 0.05, "ipopt", "qrqp", 0,
+                                60.0, math.inf)
+    z0 = np.array([0.0, 2.0, 2.0])
+    ctl.u_prev = np.full(2, 2.0 / 0.095)
+    ctl.initialise(z0)
+    assert ctl.w0 is not None
+    z_plan, u_plan = ctl.w0[ctl.idx_x], ctl.w0[ctl.idx_u]
+    pv = ctl.p_model[5:]
+    zs, us = ca.SX.sym("z", 3), ca.SX.sym("u", 2)
+    integ = ca.integrator("replay_turn", "cvodes",
+                          {"x": zs, "p": us, "ode": nmpc.turn_model()(zs, us, pv)},
+                          0.0, 0.05, {"abstol": 1e-10, "reltol": 1e-10})
+    rep = [z0]
+    for uk in u_plan:
+        rep.append(np.asarray(integ(x0=rep[-1], p=uk)["xf"]).ravel())
+    err = np.abs(np.array(rep) - z_plan).max()
+    print(f"turn replay: {err:.3g} m/s over {ctl.n} intervals")
+    assert err < 0.02  # m/s
+    # the plan heads for the drift: lateral speed towards the reference's
+    assert z_plan[-1, 0] < 0.5 * ref["state"]["eta_dot"]
+
+
+def test_steady_turn_multistart_is_steady_turns_problem_and_the_peak_reference() -> None:
+    """``"tightest"`` on ``|v_Po|`` is :func:`slipwmr.optimal.steady_turn`'s problem (same
+    optimum where that one solves); ``"peak"`` keeps the tyre at its lateral peak."""
+    from slipwmr.optimal import Bounds, steady_turn
+    from slipwmr.params import RobotParams
+    from slipwmr.turning import TyreParams, tyre_peaks
+
+    rb, b = RobotParams(), Bounds.robot_world()
+    st = steady_turn(2.0, TyreParams(mu=0.3), rb)
+    ms = nmpc.steady_turn_multistart(2.0, 0.3, rb, b, "tightest", "Po")
+    assert math.isclose(ms["yaw_rate_rad_s"], st["yaw_rate_rad_s"], rel_tol=1e-4)
+    assert math.isclose(ms["radius_m"], st["radius_m"], rel_tol=1e-4)
+    assert ms["radius_over_tyre_limit"] < 0.8  # the drift (see the README)
+    pk = nmpc.steady_turn_multistart(2.0, 0.3, rb, b)  # "peak", forward speed
+    s_ = pk["state"]
+    assert math.isclose((s_["v1"] + s_["v2"]) / 2, 2.0, rel_tol=1e-8)
+    sa = math.atan2(s_["eta_dot"], 2.0)
+    assert math.isclose(sa, tyre_peaks(TyreParams(mu=0.3), rb).sa_peak, rel_tol=1e-3)
+    assert 0.95 < pk["radius_over_tyre_limit"] < 1.0
+
+
+@pytest.fixture(scope="module")
+def turn_ideal() -> dict[str, Any]:
+    return nmpc.nmpc_turn(0.3, 2.0, world="ideal", t_final=6.0)
+
+
+def test_turn_ideal_world_holds_the_tyre_peak_at_speed(turn_ideal: dict[str, Any]) -> None:
+    """mu = 0.3, 2 m/s from straight driving: on the circle of the peak reference, inside
+    the ESC law's bars (radius <= 1.07 x the tyre limit, |F3| >= 0.93 x the peak) with
+    margin (measured: 0.977 and 1.000), the forward speed held."""
+    m = turn_ideal
+    assert m["success"] and m["task"] == "turn" and m["fallbacks"] == 0
+    assert m["reference"] == "peak" and m["speed_of"] == "forward"
+    assert m["radius_over_limit"] < 1.0
+    assert m["f3_steady_over_peak"] > 0.99
+    assert m["held_speed_rms_error_last_half_m_s"] < 0.005 * 2.0
+    ref = m["reference_state"]
+    np.testing.assert_allclose(m["steady_wheel_speeds_rad_s"],
+                               [ref["th1_dot"], ref["th2_dot"]], atol=0.1)
+    st = m["solve_time_s"]
+    assert st["n"] == m["samples"] == 120
+    assert 0 < st["median"] <= st["p99"] <= st["max"]
+    assert m["real_time"] == (st["p99"] < m["control_period_s"])
+    json.loads(json.dumps(m))
+
+
+def test_turn_robot_world_cli_writes_the_run(tmp_path: Path) -> None:
+    from slipwmr.cli import main
+
+    out = tmp_path / "turn"
+    assert main(["nmpc", "--task", "turn", "--world", "robot", "--mu", "0.7", "--speed", "1",
+                 "--t-final", "6", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["success"] and m["world"] == "robot" and m["mu"] == 0.7 and m["model_mu"] == 0.7
+    assert m["world_info"]["delay_samples"] == 1
+    assert m["control_rate_hz"] == nmpc.TURN_RATE_HZ
+    assert m["radius_over_limit"] < 1.0
+    assert m["f3_steady_over_peak"] > 0.99
+    assert m["held_speed_rms_error_last_half_m_s"] < 0.005 * 1.0
+    assert m["peak_wheel_speed_rad_s"] <= 60.0 * 1.05
+    rows = (out / "solves.csv").read_text().splitlines()
+    assert len(rows) == m["samples"] + 1 == 121
+    head = (out / "trajectory.csv").read_text().splitlines()[0]
+    assert head.startswith("t [s],x0 [m],y0 [m],phi [rad]")
