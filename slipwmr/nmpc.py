@@ -181,9 +181,15 @@ class TurnGains:
 
     Attributes:
         horizon_s: prediction horizon [s].
-        q_eta: stage weight on ``(eta' - eta'_ref)^2`` [s/m^2].
-        q_v: stage weight on ``(v1 - v1_ref)^2 + (v2 - v2_ref)^2`` [s/m^2].
-        r_u: stage weight on ``|u - u_ref|^2`` (wheel speeds) [s^3/rad^2... per s].
+        q_eta: stage weight on ``(eta' - eta'_ref)^2`` [1/(m^2 s)] (times ``Ts``).
+        q_v: stage weight on ``(v1 - v1_ref)^2 + (v2 - v2_ref)^2`` [1/(m^2 s)].
+        r_u: stage weight on ``|u - u_ref|^2`` (wheel speeds) [s/rad^2]. Measured on the
+            runs at 1 m/s (20 Hz, both worlds, both solvers): at 0.1 the robot reached
+            the reference within 0.2 s and then slid off it onto a circle with the inner
+            wheel at -17 rad/s in 3 of 10 runs (the peak is an unstable equilibrium, and
+            a 0.5 s plan found leaving it cheaper); at 1.0 all 10 hold it (as did
+            ``horizon_s = 1`` in 9 of 10, ``q_terminal = 10`` in 8 of 10). At 1e-3 the
+            inner wheel also settled spinning (slip ratio 1.5, same force) at 2 m/s.
         r_du: weight on the command steps ``|u_k - u_{k-1}|^2`` [s^2/rad^2].
         q_terminal: weight on the terminal deviation (``q_eta, q_v`` scaled by it, no
             time factor) [1].
@@ -193,7 +199,7 @@ class TurnGains:
     horizon_s: float = 0.5
     q_eta: float = 10.0
     q_v: float = 10.0
-    r_u: float = 0.1
+    r_u: float = 1.0
     r_du: float = 1e-3
     q_terminal: float = 1.0
     substeps: int = 1
@@ -1594,6 +1600,22 @@ def turn_trace_metrics(tr: Trace, setup: TurnSetup) -> dict[str, Any]:
     return out
 
 
+#: the comparison's turning bars (the ESC law's: radius <= 1.07 x the tyre limit, |F3| >=
+#: 0.93 x its peak) and the held speed within 1 % over the last half
+TURN_BARS: dict[str, str] = {
+    "radius": "radius_over_limit <= 1.07",
+    "f3": "f3_steady_over_peak >= 0.93",
+    "speed": "held_speed_rms_error_last_half_m_s < 0.01 speed",
+}
+
+
+def turn_bars(m: Mapping[str, Any]) -> dict[str, bool]:
+    """Which of :data:`TURN_BARS` a turning run meets."""
+    return {"radius": bool(m["radius_over_limit"] <= 1.07),
+            "f3": bool(m["f3_steady_over_peak"] >= 0.93),
+            "speed": bool(m["held_speed_rms_error_last_half_m_s"] < 0.01 * m["speed_m_s"])}
+
+
 def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
               model_mu: float | None = None, reference: str = "peak",
               speed_of: str = "forward", gains: Mapping[str, float] | None = None,
@@ -1617,7 +1639,8 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
             :func:`nmpc_regulate`.
 
     Returns:
-        :func:`turn_trace_metrics` plus ``gains``, ``solver``, ``world_info``; a failure
+        :func:`turn_trace_metrics` plus ``bars`` (:func:`turn_bars`), ``success`` (all
+        bars met), ``gains``, ``solver``, ``world_info``; a failed solve or divergence
         (unless ``raise_errors``): ``success = False`` and ``error``.
 
     Raises:
@@ -1645,7 +1668,8 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
                 "radius_over_limit": None, "f3_steady_over_peak": None,
                 "solve_time_p99_s": None, "gains": asdict(g), "solver": solver}
     m = turn_trace_metrics(tr, setup)
-    m["success"] = True
+    m["bars"] = turn_bars(m)
+    m["success"] = all(m["bars"].values())
     m.update({"gains": asdict(g), "solver": solver if solver == "ipopt" else
               f"{solver} ({qpsol})", "world_info": {k: v for k, v in tr.info.items()
                                                    if k not in ("reference", "first_plan")}})

@@ -136,8 +136,8 @@ def test_failed_first_solve_is_a_typed_error() -> None:
     (["--task", "turn", "--mu", "-1"], "mu"),
     (["--task", "turn", "--speed", "0"], "speed"),
     (["--task", "turn", "--model-mu", "nan"], "model_mu"),
-    (["--task", "turn", "--x0", "1"], "does not apply to --task turn"),
-    (["--mu", "0.5"], "does not apply to --task park"),
+    (["--task", "turn", "--x0", "1"], "not apply to --task turn"),
+    (["--mu", "0.5"], "not apply to --task park"),
     (["--task", "fly"], "invalid choice"),
 ])
 def test_bad_options_exit_2_and_write_nothing(tmp_path: Path, capsys: Any, argv: list[str],
@@ -251,7 +251,11 @@ def test_steady_turn_multistart_is_steady_turns_problem_and_the_peak_reference()
     assert math.isclose((s_["v1"] + s_["v2"]) / 2, 2.0, rel_tol=1e-8)
     sa = math.atan2(s_["eta_dot"], 2.0)
     assert math.isclose(sa, tyre_peaks(TyreParams(mu=0.3), rb).sa_peak, rel_tol=1e-3)
-    assert 0.95 < pk["radius_over_tyre_limit"] < 1.0
+    # P_o's circle: the limit m v^2 / F3_peak is at the forward speed, |v_Po| is 1.7 %
+    # above it (sa); at |v_Po| = v the wheels' forces pull it inside (measured 0.9828)
+    assert 1.0 < pk["radius_over_tyre_limit"] < 1.03
+    po = nmpc.steady_turn_multistart(2.0, 0.3, rb, b, "peak", "Po")
+    assert 0.95 < po["radius_over_tyre_limit"] < 1.0
 
 
 @pytest.fixture(scope="module")
@@ -262,11 +266,12 @@ def turn_ideal() -> dict[str, Any]:
 def test_turn_ideal_world_holds_the_tyre_peak_at_speed(turn_ideal: dict[str, Any]) -> None:
     """mu = 0.3, 2 m/s from straight driving: on the circle of the peak reference, inside
     the ESC law's bars (radius <= 1.07 x the tyre limit, |F3| >= 0.93 x the peak) with
-    margin (measured: 0.977 and 1.000), the forward speed held."""
+    margin (measured: 1.0114 and 1.000), the forward speed held."""
     m = turn_ideal
     assert m["success"] and m["task"] == "turn" and m["fallbacks"] == 0
+    assert all(m["bars"].values())
     assert m["reference"] == "peak" and m["speed_of"] == "forward"
-    assert m["radius_over_limit"] < 1.0
+    assert m["radius_over_limit"] < 1.02
     assert m["f3_steady_over_peak"] > 0.99
     assert m["held_speed_rms_error_last_half_m_s"] < 0.005 * 2.0
     ref = m["reference_state"]
@@ -289,7 +294,7 @@ def test_turn_robot_world_cli_writes_the_run(tmp_path: Path) -> None:
     assert m["success"] and m["world"] == "robot" and m["mu"] == 0.7 and m["model_mu"] == 0.7
     assert m["world_info"]["delay_samples"] == 1
     assert m["control_rate_hz"] == nmpc.TURN_RATE_HZ
-    assert m["radius_over_limit"] < 1.0
+    assert m["radius_over_limit"] < 1.02  # measured 1.0119
     assert m["f3_steady_over_peak"] > 0.99
     assert m["held_speed_rms_error_last_half_m_s"] < 0.005 * 1.0
     assert m["peak_wheel_speed_rad_s"] <= 60.0 * 1.05
