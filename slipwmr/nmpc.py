@@ -1,4 +1,5 @@
-"""Issue 16, deliverable 2: a nonlinear model-predictive controller (NMPC) for parking.
+"""Issue 16, deliverable 2: a nonlinear model-predictive controller (NMPC) for parking
+and for turning (:func:`nmpc_turn`, notes at the end).
 
 The controller regulates the robot to the goal pose (the origin, heading 0, at rest). It
 knows the **design plant** ``model_design_rhs`` (linear traction of Eq. 8 with both
@@ -62,6 +63,17 @@ capture), ``v1, v2`` (truth + ``velocity_noise``, as every robot-world law) and
 
 **Tunable gains** (:class:`NmpcGains`): ``horizon_s``, ``q_pos``, ``q_phi``, ``r_u``,
 ``r_du``, ``w_terminal``; :data:`NMPC_GRID` is the 2 x 3 grid the comparison tunes over.
+
+**Turning** (Sec. 3.2's task, :func:`nmpc_turn`; ours): a *tracking* NMPC around a known
+equilibrium, not an economic one (a yaw-rate objective at the tyre's peak took 28-500
+IPOPT iterations per sample in a prototype). The reference is the tightest steady circle
+at the set speed on the controller's tyre model (:func:`steady_turn_multistart`,
+``"peak"``: each tyre at most at its force peak); the prediction model
+(:func:`turn_model`) is the body rows of ``model_full_rhs`` with the wheel speeds as
+inputs (the servo holds them), ``eps_v = 5 cm/s``; cost and constraints in
+:func:`build_turn` (same transcription, warm start, fallback and solvers as parking).
+The controller is GIVEN the plant's tyre model (Magic Formula shape and ``mu``, unless
+``model_mu``); the ESC law is given ``mu`` only through its gain rule.
 """
 
 from __future__ import annotations

@@ -228,7 +228,7 @@ def test_turn_first_plan_agrees_with_a_replay_of_the_emitted_model() -> None:
         rep.append(np.asarray(integ(x0=rep[-1], p=uk)["xf"]).ravel())
     err = np.abs(np.array(rep) - z_plan).max()
     print(f"turn replay: {err:.3g} m/s over {ctl.n} intervals")
-    assert err < 0.02  # m/s
+    assert err < 1e-3  # m/s (measured 6.2e-5)
     # the plan heads for the drift: lateral speed towards the reference's
     assert z_plan[-1, 0] < 0.5 * ref["state"]["eta_dot"]
 
