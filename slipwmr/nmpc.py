@@ -1665,6 +1665,12 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
     setup = TurnSetup(mu=mu, speed=speed, model_mu=model_mu, reference=reference,
                       speed_of=speed_of)
     _check_run(rate_hz, t_final)
+    from slipwmr.optimal import Bounds
+    from slipwmr.params import RobotParams
+
+    v_roll = RobotParams().r * Bounds.robot_world().w_max
+    require(speed < v_roll, "speed", speed,
+            f"must be below {fmt(v_roll)} m/s (r w_max: the wheels cannot roll faster)")
     try:
         if world == "ideal":
             tr = run_turn_ideal(setup, g, rate_hz=rate_hz, t_final=t_final, solver=solver,

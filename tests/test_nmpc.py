@@ -135,6 +135,7 @@ def test_failed_first_solve_is_a_typed_error() -> None:
     (["--world", "moon"], "invalid choice"),
     (["--task", "turn", "--mu", "-1"], "mu"),
     (["--task", "turn", "--speed", "0"], "speed"),
+    (["--task", "turn", "--speed", "6"], "the wheels cannot roll faster"),
     (["--task", "turn", "--model-mu", "nan"], "model_mu"),
     (["--task", "turn", "--x0", "1"], "not apply to --task turn"),
     (["--mu", "0.5"], "not apply to --task park"),
