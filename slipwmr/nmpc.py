@@ -1261,10 +1261,12 @@ class TurnSetup:
         speed_of: the speed held, ``"forward"`` (``(v1 + v2) / 2``, the ESC law's) or
             ``"Po"`` (``|v_Po|``).
         model_eps_v: the speed regularisation of the controller's tyre model [m/s]
-            (the plant's is ``TyreParams``' 1 mm/s): measured at the model's 1 mm/s, the
-            runs whose inner wheel reverses (1 m/s on mu 0.5 and 0.7) fell into a
-            fallback and settled on a wrong circle (inner wheel at -22 rad/s); 5 cm/s
-            (:data:`IDEAL_EPS_V`) smooths the slip where a wheel's ground speed crosses 0.
+            (the plant's is ``TyreParams``' 1 mm/s). Measured with the model at 1 mm/s
+            at 1 m/s, where the inner wheel's ground speed crosses 0 on mu 0.5 and 0.7:
+            with ``r_u = 1`` the first plan failed (IPOPT: infeasible) in the ideal world
+            on mu 0.5 and the robot world had a fallback; with ``r_u = 0.1`` two of the
+            four IPOPT runs settled on a wrong circle (inner wheel at -22 rad/s). At
+            5 cm/s (:data:`IDEAL_EPS_V`) all 36 grid runs meet the bars, 0 fallbacks.
     """
 
     mu: float = 0.3
