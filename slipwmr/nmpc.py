@@ -199,8 +199,9 @@ class TurnGains:
             runs at 1 m/s (20 Hz, both worlds, both solvers): at 0.1 the robot reached
             the reference within 0.2 s and then slid off it onto a circle with the inner
             wheel at -17 rad/s in 3 of 10 runs (the peak is an unstable equilibrium, and
-            a 0.5 s plan found leaving it cheaper); at 1.0 all 10 hold it (as did
-            ``horizon_s = 1`` in 9 of 10, ``q_terminal = 10`` in 8 of 10). At 1e-3 the
+            a 0.5 s plan found leaving it cheaper); at 1.0 all 10 hold it, 0 fallbacks
+            (``horizon_s = 1``: 10 of 10 but 2 fallbacks and a 267 ms p99 in one;
+            ``q_terminal = 10``: 8 of 10). At 1e-3 the
             inner wheel also settled spinning (slip ratio 1.5, same force) at 2 m/s.
         r_du: weight on the command steps ``|u_k - u_{k-1}|^2`` [s^2/rad^2].
         q_terminal: weight on the terminal deviation (``q_eta, q_v`` scaled by it, no
