@@ -144,16 +144,23 @@ def optimum(task: TurnTask, bounds: Any) -> dict[str, Any]:
 
 def row_of(run_: Any, task: TurnTask, r_opt: float | None) -> dict[str, Any]:
     """One task's metrics from a :class:`slipwmr.turning.TurnRun` (module notes)."""
-    m, res = run_.metrics, run_.result
-    w1, w2 = np.asarray(res["th1_dot"]), np.asarray(res["th2_dot"])
-    t = np.asarray(res.t)
+    res = run_.result
+    return row_from(run_.metrics, np.asarray(res.t), np.asarray(res["th1_dot"]),
+                    np.asarray(res["th2_dot"]), task, r_opt)
+
+
+def row_from(m: Mapping[str, Any], t: np.ndarray, w1: np.ndarray, w2: np.ndarray,
+             task: TurnTask, r_opt: float | None) -> dict[str, Any]:
+    """One task's metrics from turning metrics ``m`` (the names of
+    :func:`slipwmr.turning.turning_metrics`) and the wheel speeds over time."""
     th2 = w1**2 + w2**2
     radius, v = m.get("steady_radius_m"), m.get("mean_speed_last_half_m_s")
     held = v is not None and abs(v / task.speed - 1.0) <= SPEED_TOL
     ok = m.get("diverged") is None and radius is not None and held
     return {"success": bool(ok), "diverged": m.get("diverged"),
             "steady_radius_m": radius, "mean_speed_m_s": v, "speed_held": bool(held),
-            "radius_over_optimal": (radius / r_opt if ok and r_opt else None),
+            "radius_over_optimal": (float(radius) / r_opt
+                                    if ok and radius is not None and r_opt else None),
             "radius_over_tyre_limit": m.get("radius_over_limit"),
             "f3_over_peak": m.get("f3_steady_over_peak"),
             "peak_wheel_speed_rad_s": float(np.max(np.maximum(np.abs(w1), np.abs(w2))))
@@ -209,28 +216,39 @@ def task_opt(task: TurnTask) -> float | None:
     return _OPT[k]["radius_opt_m"]
 
 
+#: the turning NMPC's grid (``slipwmr.nmpc.TurnGains``; its defaults are grid points)
+NMPC_GRID: dict[str, tuple[float, ...]] = {"horizon_s": (0.5, 1.0), "r_u": (0.3, 1.0, 3.0)}
+
+
 def _nmpc_contender() -> TurnContender | None:
+    """``slipwmr.nmpc.nmpc_turn`` (the tracking NMPC at 20 Hz, IPOPT) as a contender."""
     from slipwmr.compare import _nmpc_module
 
     nmpc = _nmpc_module()
     if nmpc is None or not hasattr(nmpc, "nmpc_turn"):
-        return None
-    grid = getattr(nmpc, "NMPC_TURN_GRID", None)
-    if not grid:
         return None
 
     def go(task_list: Sequence[TurnTask], gains: Mapping[str, float], t_final: float
            ) -> list[dict[str, Any]]:
         rows = []
         for task in task_list:
-            run_ = nmpc.nmpc_turn(task.mu, task.speed, world=task.world, tyre=task.tyre(),
-                                  gains=dict(gains), t_final=t_final)
-            row = row_of(run_, task, task_opt(task))
-            row["solve_time_p99_s"] = run_.metrics.get("solve_time_p99_s")
+            m = nmpc.nmpc_turn(task.mu, task.speed, world=task.world, tyre=task.tyre(),
+                               gains=dict(gains), t_final=t_final, keep_trace=True)
+            tr = m.pop("trace", None)
+            if tr is None:  # a failed solve or a divergence: recorded, no figures
+                rows.append({"success": False, "diverged": m.get("error_type"),
+                             "error": m.get("error"), "steady_radius_m": None,
+                             "speed_held": False, "radius_over_optimal": None,
+                             "peak_wheel_speed_rad_s": None})
+                continue
+            row = row_from({**m, "diverged": None}, tr.t, tr.u_wheel[:, 0], tr.u_wheel[:, 1],
+                           task, task_opt(task))
+            row["solve_time_p99_s"] = m.get("solve_time_p99_s")
+            row["fallbacks"] = m.get("fallbacks")
             rows.append(row)
         return rows
 
-    return TurnContender("nmpc", True, {k: tuple(v) for k, v in grid.items()}, go)
+    return TurnContender("nmpc", True, NMPC_GRID, go)
 
 
 def contenders(with_nmpc: bool = True) -> dict[str, TurnContender]:

@@ -1268,7 +1268,16 @@ class TurnSetup:
             on mu 0.5 and the robot world had a fallback; with ``r_u = 0.1`` two of the
             four IPOPT runs settled on a wrong circle (inner wheel at -22 rad/s). At
             5 cm/s (:data:`IDEAL_EPS_V`) all 36 grid runs meet the bars, 0 fallbacks.
+        tyre: the tyre's shape (``TyreParams``; default its defaults), for the plant and
+            the model alike; its ``mu`` and ``eps_v`` are replaced by the ones above.
     """
+
+    def tyre_at(self, mu: float, eps_v: float | None = None) -> Any:
+        """:attr:`tyre` at friction ``mu`` (and ``eps_v`` when given)."""
+        from slipwmr.turning import TyreParams
+
+        t = replace(self.tyre or TyreParams(), mu=mu)
+        return t if eps_v is None else replace(t, eps_v=eps_v)
 
     mu: float = 0.3
     speed: float = 2.0
@@ -1277,6 +1286,7 @@ class TurnSetup:
     reference: str = "peak"
     speed_of: str = "forward"
     model_eps_v: float = IDEAL_EPS_V
+    tyre: Any = None
 
     def __post_init__(self) -> None:
         from slipwmr.turning import MAX_SPEED
@@ -1305,7 +1315,8 @@ def turn_reference(setup: TurnSetup) -> dict[str, Any]:
     robot = setup.robot or RobotParams()
     mu_m = setup.mu if setup.model_mu is None else setup.model_mu
     return steady_turn_multistart(setup.speed, mu_m, robot, Bounds.robot_world(),
-                                  setup.reference, setup.speed_of, setup.model_eps_v)
+                                  setup.reference, setup.speed_of, setup.model_eps_v,
+                                  tyre=setup.tyre_at(mu_m, setup.model_eps_v))
 
 
 #: the multi-start's guesses: lateral speed ``eta' = -s * speed`` (0: no drift) and the
@@ -1326,13 +1337,14 @@ STEADY_SLIP_WEIGHT = 1e-3
 
 def steady_turn_multistart(speed: float, mu: float, robot: Any, bounds: Any,
                            reference: str = "peak", speed_of: str = "forward",
-                           eps_v: float | None = None) -> dict[str, Any]:
+                           eps_v: float | None = None, tyre: Any = None) -> dict[str, Any]:
     """:func:`slipwmr.optimal.steady_turn`'s problem (the tightest steady left circle of
     ``P_o`` at ``|v_Po| = speed`` on ``model_full_rhs``: equilibrium, torque and
     wheel-speed bounds, yaw rate maximised) from each guess of :data:`STEADY_GUESSES`;
     the largest yaw rate among the solved ones (the best objective).
 
-    ``eps_v``: the tyre's speed regularisation (default: ``TyreParams``'s).
+    ``eps_v``: the tyre's speed regularisation (default: ``TyreParams``'s); ``tyre``: the
+    whole tyre (replaces ``mu`` and ``eps_v``).
     ``speed_of = "forward"`` (default) holds the forward speed ``v = (v1 + v2) / 2`` at
     ``speed`` instead, the speed the ESC law holds and its metrics judge (``"Po"``:
     ``|v_Po|``, steady_turn's).
@@ -1357,7 +1369,8 @@ def steady_turn_multistart(speed: float, mu: float, robot: Any, bounds: Any,
     from slipwmr.optimal import SUCCESS, _full, _ipopt_opts
     from slipwmr.turning import TyreParams, tyre_peaks
 
-    tyre = TyreParams(mu=mu) if eps_v is None else TyreParams(mu=mu, eps_v=eps_v)
+    if tyre is None:
+        tyre = TyreParams(mu=mu) if eps_v is None else TyreParams(mu=mu, eps_v=eps_v)
     rhs, p, _ = _full(robot, tyre)
     limit = robot.m * speed**2 / tyre_peaks(tyre, robot).f3_peak_N
     z, tau = ca.MX.sym("z", 5), ca.MX.sym("tau", 2)
@@ -1431,10 +1444,8 @@ def _turn_params(setup: TurnSetup, mu: float, eps_v: float | None = None
                  ) -> NDArray[np.float64]:
     from slipwmr.optimal import _full
     from slipwmr.params import RobotParams
-    from slipwmr.turning import TyreParams
 
-    tyre = TyreParams(mu=mu) if eps_v is None else TyreParams(mu=mu, eps_v=eps_v)
-    return _full(setup.robot or RobotParams(), tyre)[1]
+    return _full(setup.robot or RobotParams(), setup.tyre_at(mu, eps_v))[1]
 
 
 def _turn_controller(setup: TurnSetup, ref: dict[str, Any], gains: TurnGains, ts: float,
@@ -1513,7 +1524,7 @@ def run_turn_robot(setup: TurnSetup, gains: TurnGains, *, rate_hz: float, t_fina
     computation delay predicted.
     """
     from slipwmr.params import RobotParams
-    from slipwmr.turning import TurningSim, TyreParams
+    from slipwmr.turning import TurningSim
     from slipwmr.world.params import World
     from slipwmr.world.run import RobotRegulation
 
@@ -1525,7 +1536,7 @@ def run_turn_robot(setup: TurnSetup, gains: TurnGains, *, rate_hz: float, t_fina
     v = setup.speed
     w0 = v / rb.r
     x0 = np.array([0.0, 0.0, 0.0, 0.0, v, v, w0, w0, 0.0, 0.0])
-    cfg = RobotRegulation(robot=rb, tyre=TyreParams(mu=setup.mu), world=w)
+    cfg = RobotRegulation(robot=rb, tyre=setup.tyre_at(setup.mu), world=w)
     loop, info = robot_world_loop(None, rate_hz, w, cfg, x0=x0,
                                   substeps=int(TurningSim().substeps))
     a = info["world"].actuators
@@ -1565,10 +1576,10 @@ def turn_trace_metrics(tr: Trace, setup: TurnSetup) -> dict[str, Any]:
     """
     from slipwmr import generated as gen
     from slipwmr.params import RobotParams
-    from slipwmr.turning import TyreParams, circle_radius, tyre_peaks
+    from slipwmr.turning import circle_radius, tyre_peaks
 
     robot = setup.robot or RobotParams()
-    peaks = tyre_peaks(TyreParams(mu=setup.mu), robot)
+    peaks = tyre_peaks(setup.tyre_at(setup.mu), robot)
     sig_f = gen.load("turning_signals")
     lab = list(gen.describe("turning_signals").output("sig").labels)
     x8 = tr.x[:, :8]
@@ -1636,7 +1647,8 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
               speed_of: str = "forward", gains: Mapping[str, float] | None = None,
               t_final: float = TURN_T_FINAL, rate_hz: float = TURN_RATE_HZ,
               solver: str = "ipopt", qpsol: str = "qrqp", robot_world: Any = None,
-              raise_errors: bool = False, keep_trace: bool = False) -> dict[str, Any]:
+              raise_errors: bool = False, keep_trace: bool = False,
+              tyre: Any = None) -> dict[str, Any]:
     """Turn as sharply as the ground allows at ``speed`` with the tracking NMPC.
 
     From straight driving at ``speed`` (wheels rolling), the NMPC tracks the steady
@@ -1652,6 +1664,7 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
         gains: overrides of :class:`TurnGains` by name.
         t_final, rate_hz, solver, qpsol, robot_world, raise_errors, keep_trace: as
             :func:`nmpc_regulate`.
+        tyre: the tyre's shape for plant and model (:attr:`TurnSetup.tyre`).
 
     Returns:
         :func:`turn_trace_metrics` plus ``bars`` (:func:`turn_bars`), ``success`` (all
@@ -1666,7 +1679,7 @@ def nmpc_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "ideal",
     require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
     g = TurnGains.from_mapping(gains)
     setup = TurnSetup(mu=mu, speed=speed, model_mu=model_mu, reference=reference,
-                      speed_of=speed_of)
+                      speed_of=speed_of, tyre=tyre)
     _check_run(rate_hz, t_final)
     from slipwmr.optimal import Bounds
     from slipwmr.params import RobotParams

@@ -303,3 +303,15 @@ def test_turn_robot_world_cli_writes_the_run(tmp_path: Path) -> None:
     assert len(rows) == m["samples"] + 1 == 121
     head = (out / "trajectory.csv").read_text().splitlines()[0]
     assert head.startswith("t [s],x0 [m],y0 [m],phi [rad]")
+
+
+def test_turning_nmpc_takes_the_tyre_shape() -> None:
+    """``tyre=`` reaches the reference (and the plant): the comparison's low regime is a
+    soft tyre (B = 5), not only a lower mu."""
+    from slipwmr.turning import TyreParams
+
+    stiff = nmpc.turn_reference(nmpc.TurnSetup(mu=0.1, speed=1.5))
+    soft = nmpc.TurnSetup(mu=0.1, speed=1.5, tyre=TyreParams(mu=0.7, B_lat=5.0, B_lon=5.0))
+    assert soft.tyre_at(0.1).mu == 0.1 and soft.tyre_at(0.1).B_lat == 5.0
+    ref = nmpc.turn_reference(soft)
+    assert abs(ref["state"]["eta_dot"] - stiff["state"]["eta_dot"]) > 1e-3  # more slip
