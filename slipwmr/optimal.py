@@ -24,9 +24,12 @@ Every problem is a CasADi ``Opti`` NLP solved by IPOPT (shipped with casadi) on 
   at a given speed of ``P_o`` among the plant's equilibria in the body frame, under
   ``|tau_i| <= tau_max`` and ``|th_i'| <= w_max``; compared with the tyre-peak limit
   ``m v^2 / F3_peak`` of :func:`slipwmr.turning.tyre_peaks`.
-* The time-optimal *entry* into that circle from straight driving is not delivered: the
-  same transcription on the full plant ended ``Infeasible_Problem_Detected`` (see the
-  report of issue 16).
+* :func:`turn_entry` — the time-optimal entry from straight driving at a speed into a
+  steady turn at least as tight as a given yaw rate (default: the tightest circle's), on
+  the full plant with the wheel accelerations as inputs (the torque input's wheel-spin
+  mode, unstable beyond the tyre's peak, is then gone; with torque inputs the same
+  transcription ended ``Infeasible_Problem_Detected`` or left 2.9 rad/s of replay defect
+  in the wheel speeds).
 
 Discretisation: multiple shooting with piecewise-constant inputs on ``N`` intervals of
 length ``T/N`` (``T`` free). The plants are stiff near rest: the slip forces' rate is
@@ -671,13 +674,162 @@ def steady_turn(speed: float, tyre: TyreParams | None = None, robot: RobotParams
             "bounds": asdict(bounds)}
 
 
+#: :func:`turn_entry`'s default end: a steady turn within 1 % of the tightest circle's yaw
+ENTRY_YAW_FRACTION = 0.99
+#: :func:`turn_entry`'s guesses of the final time, as multiples of its rule's guess; each is
+#: solved and the shortest time kept (IPOPT is local: at mu = 0.12, 1.1 m/s the guesses
+#: ended at 1.82 s and 0.67 s; a continuation from looser circles, tried, took more
+#: iterations than it saved)
+ENTRY_T_FACTORS = (1.0, 2.0, 0.5)
+
+
+def _full_augmented(rhs: Any, p: NDArray[np.float64]) -> tuple[Any, Any]:
+    """The full plant with wheel accelerations as inputs: ``f(x, a) -> x'``, ``tau(x, a)``.
+
+    ``tau = I_w a + r F_i`` (Eq. 1b with the full plant's longitudinal forces of
+    ``model_full_forces``) is the motor torque that gives the wheels the acceleration
+    ``a``; replacing the torque input by ``a`` removes the wheel-spin mode (rate ~ 1e4
+    1/s at speed, unstable beyond the tyre's peak), which the Radau steps damp instead of
+    following: measured at mu = 0.3, 2 m/s, torque inputs left a replay defect of
+    2.9 rad/s in the wheel speeds, accelerations 5 mm/s in the body speeds.
+    """
+    import casadi as ca
+
+    from slipwmr import generated as gen
+
+    forces = gen.load("model_full_forces")
+    x, a = ca.MX.sym("x", 8), ca.MX.sym("a", 2)
+    i_w, r = float(p[2]), float(p[5])
+    tau = ca.Function("full_tau", [x, a], [i_w * a + r * forces(x, p)[:2]])
+    f = ca.Function("full_aug", [x, a], [ca.vertcat(rhs(x, tau(x, a), p)[:6], a)])
+    return f, tau
+
+
+def turn_entry(speed: float, tyre: TyreParams | None = None, robot: RobotParams | None = None,
+               bounds: Bounds | None = None, yaw_rate: float | None = None,
+               n_intervals: int = 30, substeps: int = 2, max_iter: int = 1000,
+               t_guess: float | None = None,
+               t_factors: Sequence[float] = ENTRY_T_FACTORS) -> OcpResult:
+    """The time-optimal entry from straight driving at ``speed`` into a steady turn.
+
+    Start: driving straight at ``speed`` with rolling wheels (an equilibrium of the full
+    plant at zero torque). End: a steady left turn of the full plant at the same speed of
+    ``P_o`` (its body-frame rates zero under a torque within the bound, wheels not
+    accelerating) whose yaw rate is at least ``yaw_rate`` (default:
+    :data:`ENTRY_YAW_FRACTION` of the tightest circle's, :func:`steady_turn`): the least
+    time any controller under the same bounds needs to reach a circle that tight.
+    Multiple shooting on ``model_full_rhs`` with the wheel
+    accelerations as inputs (:func:`_full_augmented`), ``substeps`` Radau IIA steps per
+    interval, the torque and wheel-speed bounds at every node and stage point. The
+    final-time guesses ``t_factors x t_guess`` (default :data:`ENTRY_T_FACTORS` x a rule
+    of speed and friction) are each solved; the shortest time is the result.
+
+    Raises:
+        InvalidParameterError: ``speed <= 0``, ``yaw_rate <= 0``, ``n_intervals < 4``.
+        OptimalControlError: IPOPT fails (status in the error) or no steady turn exists.
+    """
+    import casadi as ca
+
+    require(math.isfinite(speed) and speed > 0, "speed", speed, "must be > 0")
+    require(isinstance(n_intervals, int) and n_intervals >= 4, "n_intervals", n_intervals,
+            "must be an integer >= 4")
+    tyre = tyre or TyreParams()
+    robot = robot or RobotParams()
+    bounds = bounds or Bounds.robot_world()
+    ss = steady_turn(speed, tyre, robot, bounds)
+    # the tightest circle's own yaw rate is a single point of the end set (no interior:
+    # IPOPT then ended Infeasible or at its iteration limit in 2 of 5 cases measured)
+    target = ENTRY_YAW_FRACTION * ss["yaw_rate_rad_s"] if yaw_rate is None else yaw_rate
+    require(math.isfinite(target) and target > 0, "yaw_rate", target, "must be > 0")
+    rhs, p, info = _full(robot, tyre)
+    f, tau = _full_augmented(rhs, p)
+    n, nx = n_intervals, 8
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, speed, speed, speed / robot.r, speed / robot.r])
+    zss = np.array(list(ss["state"].values()))
+    opti = ca.Opti()
+    big_t, xn, un = opti.variable(), opti.variable(nx, n + 1), opti.variable(2, n)
+    tau_end = opti.variable(2)
+    stages = []
+    for k in range(n):
+        end, xs = _shoot(opti, f, xn[:, k], un[:, k], big_t / n, nx, substeps)
+        stages.append(xs)
+        opti.subject_to(xn[:, k + 1] == end)
+        for j in range(xs.shape[1]):
+            opti.subject_to(opti.bounded(-bounds.tau_max, tau(xs[:, j], un[:, k]),
+                                         bounds.tau_max))
+            opti.subject_to(opti.bounded(-bounds.w_max, xs[6:, j], bounds.w_max))
+        opti.subject_to(opti.bounded(-bounds.tau_max, tau(xn[:, k], un[:, k]), bounds.tau_max))
+    opti.subject_to(xn[:, 0] == x0)
+    xd = rhs(xn[:, n], tau_end, p)
+    opti.subject_to(xd[3:] == 0)  # a steady turn: body rates and wheel spins constant
+    opti.subject_to(opti.bounded(-bounds.tau_max, tau_end, bounds.tau_max))
+    opti.subject_to(xd[0] ** 2 + xd[1] ** 2 == speed**2)
+    opti.subject_to(opti.bounded(1e-3, big_t, 20.0))
+    opti.minimize(big_t)
+    # the entry takes about the time the tyre's peak force needs to build the turn's
+    # lateral speed and yaw rate: 0.43 s at mu = 0.3, 2 m/s (measured); scaled by v / mu
+    t0 = t_guess or 0.45 * (speed / 2.0) * (0.3 / tyre.mu)
+    opti.solver("ipopt", _ipopt_opts(max_iter))
+    yaw_min = opti.parameter()
+    opti.subject_to(xd[2] >= yaw_min)
+    opti.set_value(yaw_min, target)
+    failures: list[OptimalControlError] = []
+    best: tuple[Any, dict[str, Any], float] | None = None
+    tried: list[dict[str, Any]] = []
+    for factor in t_factors:  # every guess of the final time; the shortest T is kept
+        tg = factor * t0
+        for k in range(n + 1):  # the body-frame state on the chord to the tightest circle
+            xg = x0.copy()
+            xg[3:] = x0[3:] + (k / n) * (zss - x0[3:])
+            opti.set_initial(xn[:, k], xg)
+            if k < n:
+                opti.set_initial(stages[k], np.repeat(xg[:, None], 3 * substeps, axis=1))
+                opti.set_initial(un[:, k], (zss[3:] - x0[6:]) / tg)
+        opti.set_initial(tau_end, ss["torques_N_m"])
+        opti.set_initial(big_t, tg)
+        try:
+            sol_k, stats_k, wall_k = _solve(opti, f"turn entry at {fmt(speed)} m/s, mu = "
+                                                  f"{fmt(tyre.mu)} (guess T = {fmt(tg)} s)")
+        except OptimalControlError as exc:
+            failures.append(exc)
+            tried.append({"t_guess_s": tg, "status": exc.status})
+            continue
+        t_k = float(sol_k.value(big_t))
+        tried.append({"t_guess_s": tg, "status": str(stats_k["return_status"]), "t_opt_s": t_k,
+                      "iterations": int(stats_k["iter_count"]), "solve_time_s": wall_k})
+        if best is None or t_k < float(best[0].value(big_t)):
+            best = (sol_k, stats_k, wall_k)
+    if best is None:
+        raise failures[-1]
+    sol, stats, wall = best
+    t_opt = float(sol.value(big_t))
+    t = np.linspace(0.0, t_opt, n + 1)
+    x = np.asarray(sol.value(xn)).T
+    u = np.asarray(sol.value(un)).T.reshape(n, 2)
+    defects = _interval_defects(lambda xx, uu, _p: f(xx, uu), p, t, x, u)
+    torques = np.array([np.asarray(tau(x[k], u[k])).ravel() for k in range(n)])
+    return OcpResult(
+        problem="turn_entry", plant="model_full_rhs", status=str(stats["return_status"]),
+        iterations=int(stats["iter_count"]), solve_time_s=wall, t_opt_s=t_opt, t=t, x=x, u=u,
+        labels_x=tuple(info.input("x").labels), labels_u=("th1_ddot", "th2_ddot"),
+        bounds=bounds, replay_defect=float(defects.max()),
+        extra={"speed_m_s": speed, "mu": tyre.mu, "yaw_rate_target_rad_s": target,
+               "yaw_rate_end_rad_s": float(sol.value(xd[2])),
+               "radius_end_m": speed / float(sol.value(xd[2])),
+               "steady_turn_radius_m": ss["radius_m"], "t_guesses": tried,
+               "replay_defect_per_state": defects.max(axis=0).tolist(),
+               "torques_N_m": torques.tolist(),
+               "end_torques_N_m": np.asarray(sol.value(tau_end)).ravel().tolist()})
+
+
 # --- CLI -------------------------------------------------------------------------------
 
 
 def add_parser(subparsers: Any) -> None:
     """Register ``slipwmr optimal``."""
     p = subparsers.add_parser(
-        "optimal", help="minimum-time parking optimum from a start (optimal.json)",
+        "optimal", help="minimum-time parking optimum from a start, or the tightest turn and "
+                        "its time-optimal entry (optimal.json)",
         description="Minimum-time parking on the design plant under the robot world's "
                     "wheel-speed and torque bounds (CasADi Opti + IPOPT); writes optimal.json "
                     "with the solver status, optimal time, bounds and trajectory.")
@@ -689,6 +841,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--intervals", type=int, default=32, help="shooting intervals N")
     p.add_argument("--w-max", type=float, default=None, help="wheel-speed bound [rad/s]")
     p.add_argument("--tau-max", type=float, default=None, help="motor torque bound [N m]")
+    p.add_argument("--turn-speed", type=float, default=None,
+                   help="instead of parking: the tightest steady turn at this speed and the "
+                        "time-optimal entry into it from straight driving (full plant)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=run)
 
@@ -700,10 +855,22 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     check_output_target(out)
-    setup = load_config(args.params).setup()
+    cfg = load_config(args.params)
+    setup = cfg.setup()
     b = Bounds.robot_world()
     b = Bounds(w_max=b.w_max if args.w_max is None else args.w_max,
                tau_max=b.tau_max if args.tau_max is None else args.tau_max)
+    if getattr(args, "turn_speed", None) is not None:  # the turning problems ([tyre], [robot])
+        steady = steady_turn(args.turn_speed, cfg.tyre, cfg.robot, b)
+        entry = turn_entry(args.turn_speed, cfg.tyre, cfg.robot, b)
+        with atomic_output_dir(out) as tmp:
+            (Path(tmp) / "optimal.json").write_text(dumps_json(
+                {"steady_turn": steady, "turn_entry": entry.to_json()}))
+        print(f"tightest steady turn at {fmt(args.turn_speed)} m/s: radius "
+              f"{steady['radius_m']:.4f} m ({steady['radius_over_tyre_limit']:.3f} x the tyre "
+              f"limit); time-optimal entry {entry.t_opt_s:.4f} s ({entry.status}); "
+              f"optimal.json written to {out}")
+        return 0
     res = parking(Start(args.x0, args.y0, args.phi0), setup, b, args.intervals)
     with atomic_output_dir(out) as tmp:
         (Path(tmp) / "optimal.json").write_text(dumps_json(res.to_json()))
