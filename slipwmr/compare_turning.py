@@ -192,9 +192,8 @@ def _law_rows(law: str) -> Callable[[Sequence[TurnTask], Mapping[str, float], fl
                                        sim=sim, **kw)
             else:
                 cfg = W.RobotTurning(sim=sim)
-                if law != BASELINE:
-                    cfg = replace(cfg, gains=replace(T.TurningGains.rule(tyre, robot),
-                                                     T_f=cfg.observer_filter_s, **gains))
+                if law != BASELINE:  # the robot world's rule, two gains replaced
+                    cfg = replace(cfg, gains=replace(cfg.turning_gains(tyre, robot), **gains))
                 kw.pop("gains", None)
                 run_ = W.simulate_turn(task.mu, task.speed, world="robot", controller=law,
                                        robot_cfg=cfg, **kw)

@@ -402,3 +402,15 @@ def test_robot_turn_refuses_ideal_world_options() -> None:
 
         sc.turning_controller("esc", {}, np.zeros(9), 1, 0, 1e-3, np.zeros(3), 0,
                               np.array([2.0, 1.0, 1.0]))
+
+
+def test_robot_turn_at_low_friction_needs_the_alpha_floor() -> None:
+    """At mu = 0.1 the rule's alpha (0.1 mu m g = 1.7 N) let the sampled ESC law stall at
+    23 x the tyre limit, |F3| 4 % of the peak (the comparison found it); with the robot
+    world's 5 N floor it meets the ESC bars (1.07 x, 0.93 x)."""
+    cfg = W.RobotTurning()
+    assert cfg.turning_gains(T.TyreParams(mu=0.1), cfg.robot).alpha == cfg.alpha_min_N
+    m = W.simulate_turn(0.1, 2.0, robot_cfg=cfg).metrics
+    assert m["radius_over_limit"] <= 1.07 and m["f3_steady_over_peak"] >= 0.93
+    stalled = W.simulate_turn(0.1, 2.0, robot_cfg=replace(cfg, alpha_min_N=0.0)).metrics
+    assert stalled["radius_over_limit"] > 5.0  # the defect the floor mends

@@ -246,6 +246,14 @@ class RobotTurning:
             differentiates the measured ``zeta`` once per sample, and 50 ms averages its
             noise (measured: 5 ms leaves 39 N rms of observer error at 1e-4 m/s of speed
             noise, 50 ms 1.3 N).
+        alpha_min_N: a floor on the ESC switching period ``alpha`` of the gain rule
+            (``0.1 mu m g``; replaced unless ``gains`` is given): the sampled observer's
+            F3 error does not shrink with mu, and below the floor the law stops climbing.
+            Measured (1 kHz, ``T_f`` 50 ms, B = 10): at the rule's alpha the turn stayed at
+            12-42 x the tyre limit for mu = 0.1 (1-3 m/s) and mu = 0.2 (2-3 m/s), |F3|
+            3-6 % of the peak; with 5 N (the rule's value at mu = 0.3, where the robot
+            world was validated) 1.015-1.044 x and |F3| >= 0.985 x the peak on the same
+            six runs. At mu >= 0.3 the rule is above the floor and nothing changes.
     """
 
     robot: RobotParams = field(default_factory=RobotParams)
@@ -254,6 +262,17 @@ class RobotTurning:
     gains: Any = None
     euler_substeps: int = 0
     observer_filter_s: float = 0.05
+    alpha_min_N: float = 5.0
+
+    def turning_gains(self, tyre: Any, robot: RobotParams) -> Any:
+        """The ESC law's gains in this world: the rule at the controller's tyre, with
+        :attr:`observer_filter_s` and the :attr:`alpha_min_N` floor (``gains`` if given)."""
+        from slipwmr import turning as T
+
+        if self.gains is not None:
+            return self.gains
+        rule = T.TurningGains.rule(tyre, robot)
+        return replace(rule, T_f=self.observer_filter_s, alpha=max(rule.alpha, self.alpha_min_N))
 
 
 def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "robot",
@@ -293,8 +312,7 @@ def simulate_turn(mu: float = 0.3, speed: float = 2.0, *, world: str = "robot",
     cm = w.controller_model.given()
     ctl_tyre = replace(tyre, mu=cm.get("mu", mu), eps_v=cm.get("eps_v", tyre.eps_v))
     ctl_robot = replace(robot, **{k: cm[k] for k in ("m", "I", "I_w", "b", "d", "r") if k in cm})
-    gains = cfg.gains or replace(T.TurningGains.rule(ctl_tyre, ctl_robot),
-                                 T_f=cfg.observer_filter_s)
+    gains = cfg.turning_gains(ctl_tyre, ctl_robot)
     peaks = T.tyre_peaks(tyre, robot)
     extra: dict[str, Any] = {}
     if controller == "pure_rolling":  # the model's tyre limit, as in the ideal world
