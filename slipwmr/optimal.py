@@ -82,6 +82,14 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: Radau steps are multiplied by REFINE_FACTOR
 REFINE_TOL = 1e-3
 REFINE_FACTOR = 4
+#: typical magnitudes of the NLP's variables (``opti.set_linear_scale``): the design state
+#: ``[x0, y0, phi, eta', v1, v2]`` [m, m, rad, m/s, m/s, m/s], the wheel speeds [rad/s] and
+#: the wheel accelerations [rad/s^2] (peaks ~2,500). Unscaled, IPOPT crawled along a flat
+#: valley after reaching feasibility (dual infeasibility ~1e-4, T falling 1e-5 per
+#: iteration) and 3 of the 20 starts of ``start_set(20)`` ended Maximum_Iterations_Exceeded
+#: at 3,000 iterations of the first stage; scaled, those three solve it in 95-438.
+X_SCALE = (1.0, 1.0, 1.0, 0.1, 1.0, 1.0, 30.0, 30.0)
+U_SCALE = 300.0
 
 
 @dataclass(frozen=True)
@@ -204,7 +212,7 @@ def _shoot(opti: Any, f: Callable[[Any, Any], Any], xk: Any, uk: Any, h: Any, nx
 
 
 def _ipopt_opts(max_iter: int = 3000, print_level: int = 0) -> dict[str, Any]:
-    return {"ipopt.print_level": print_level, "print_time": False, "ipopt.sb": "yes",
+    return {"expand": True, "ipopt.print_level": print_level, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8}
 
 
@@ -300,12 +308,16 @@ def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int,
     xn = opti.variable(nx, n + 1)
     un = opti.variable(nu, n)
     pp = opti.parameter(n_p)
+    xsc = np.asarray(X_SCALE)[:, None]
+    opti.set_linear_scale(xn, np.tile(xsc, (1, n + 1)))
+    opti.set_linear_scale(un, np.full((nu, n), U_SCALE))
     stages = []
     subs = [substeps] * n if isinstance(substeps, int) else list(substeps)
     for k in range(n):
         end, xs = _shoot(opti, lambda x, u: f(x, u, pp), xn[:, k], un[:, k], big_t / n, nx,
                          subs[k])
         stages.append(xs)
+        opti.set_linear_scale(xs, np.tile(xsc, (1, xs.shape[1])))
         opti.subject_to(xn[:, k + 1] == end)
         for j in range(xs.shape[1]):
             opti.subject_to(opti.bounded(-bounds.tau_max, tau(xs[:, j], un[:, k], pp),
