@@ -82,6 +82,10 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: Radau steps are multiplied by REFINE_FACTOR
 REFINE_TOL = 1e-3
 REFINE_FACTOR = 4
+#: wall-time cap [s] of each continuation rung after the first (IPOPT max_wall_time): a
+#: rung that hits it ends Maximum_WallTime_Exceeded and the last success is the result.
+#: Measured without it: a failing eps_v = 0.001 rung took 478 s for its 600 iterations.
+RUNG_WALL_S = 60.0
 #: typical magnitudes of the NLP's variables (``opti.set_linear_scale``): the design state
 #: ``[x0, y0, phi, eta', v1, v2]`` [m, m, rad, m/s, m/s, m/s], the wheel speeds [rad/s] and
 #: the wheel accelerations [rad/s^2] (peaks ~2,500). Unscaled, IPOPT crawled along a flat
@@ -211,9 +215,20 @@ def _shoot(opti: Any, f: Callable[[Any, Any], Any], xk: Any, uk: Any, h: Any, nx
     return start, xs
 
 
-def _ipopt_opts(max_iter: int = 3000, print_level: int = 0) -> dict[str, Any]:
-    return {"expand": True, "ipopt.print_level": print_level, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8}
+def _ipopt_opts(max_iter: int = 3000, print_level: int = 0,
+                wall_s: float | None = None) -> dict[str, Any]:
+    """IPOPT on the NLP expanded to SX (2-3x faster per iteration than the MX graph)."""
+    opts: dict[str, Any] = {"expand": True, "ipopt.print_level": print_level,
+                            "print_time": False, "ipopt.sb": "yes",
+                            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8}
+    if wall_s is not None:
+        opts["ipopt.max_wall_time"] = wall_s
+    return opts
+
+
+def _fail_stats(exc: OptimalControlError) -> dict[str, Any]:
+    """Iterations and wall time of a failed solve (from the error's statistics)."""
+    return {"iterations": exc.stats.get("iter_count"), "wall_s": exc.stats.get("wall_s")}
 
 
 def _solve(opti: Any, what: str) -> tuple[Any, dict[str, Any], float]:
@@ -222,6 +237,7 @@ def _solve(opti: Any, what: str) -> tuple[Any, dict[str, Any], float]:
         sol = opti.solve()
     except RuntimeError as exc:
         stats = dict(opti.stats())
+        stats["wall_s"] = time.perf_counter() - t0
         status = str(stats.get("return_status", "unknown"))
         raise OptimalControlError(
             f"{what}: IPOPT did not solve the problem (status {status}, "
@@ -394,14 +410,6 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     rb = setup.robot
     what = f"parking from ({fmt(start.x0)}, {fmt(start.y0)}, {fmt(start.phi0)})"
 
-    opti, big_t, xn, un, stages, pp = _parking_nlp(f, tau, x0, n, 1, bounds, len(p))
-    guess, ug, t0 = _kinematic_guess(x0, n, rb, rb.r * bounds.w_max, t_guess)
-    opti.set_initial(xn, guess)
-    for k, xs in enumerate(stages):
-        opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3, axis=1))
-    opti.set_initial(big_t, t0)
-    opti.set_initial(un, ug)
-    opti.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
     eps_idx = list(info.input("p").labels).index("eps_v")
     eps_plant = float(p[eps_idx])
     ladder = [e for e in EPS_LADDER if e > eps_plant] + [eps_plant]
@@ -411,37 +419,88 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         pe[eps_idx] = eps
         return pe
 
+    # stage 1: one Radau step per interval at the first rung, from each pure-rolling guess
+    # (forwards and backwards to the goal); the solved ones, best T first, seed stage 2
+    opti, big_t, xn, un, stages, pp = _parking_nlp(f, tau, x0, n, 1, bounds, len(p))
     opti.set_value(pp, with_eps(ladder[0]))
-    sol, stats, wall = _solve(opti, f"{what} (stage 1, eps_v = {fmt(ladder[0])})")
-    iters = int(stats["iter_count"])
-    o2, t2, x2, u2, st2, pp2 = _parking_nlp(f, tau, x0, n, substeps, bounds, len(p))
-    x1 = np.asarray(sol.value(xn))
-    o2.set_initial(t2, sol.value(big_t))
-    o2.set_initial(x2, x1)
-    o2.set_initial(u2, sol.value(un))
-    frac = np.linspace(0.0, 1.0, 3 * substeps + 1)[1:]
-    for k, xs in enumerate(st2):  # the stage points on the chord between the nodes
-        o2.set_initial(xs, x1[:, k:k + 1] + np.outer(x1[:, k + 1] - x1[:, k], frac))
-    solved: list[dict[str, Any]] = []
-    best = None
-    for eps in ladder:
-        o2.solver("ipopt", _ipopt_opts(max_iter if best else FIRST_RUNG_FACTOR * max_iter))
-        o2.set_value(pp2, with_eps(eps))
+    opti.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
+    attempts: list[dict[str, Any]] = []
+    seeds: list[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = []
+    wall, iters = 0.0, 0
+    for name, (guess, ug, t0) in _kinematic_guesses(x0, n, rb, rb.r * bounds.w_max,
+                                                    t_guess).items():
+        opti.set_initial(xn, guess)
+        for k, xs in enumerate(stages):
+            opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3, axis=1))
+        opti.set_initial(big_t, t0)
+        opti.set_initial(un, ug)
         try:
-            sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(eps)})")
+            sol, stats, w = _solve(opti, f"{what} (stage 1, {name} guess, "
+                                         f"eps_v = {fmt(ladder[0])})")
         except OptimalControlError as exc:
-            solved.append({"eps_v": eps, "status": exc.status})
-            if best is None:
-                raise
-            break
+            attempts.append({"stage": 1, "guess": name, "eps_v": ladder[0],
+                             "status": exc.status, **_fail_stats(exc)})
+            wall += float(exc.stats.get("wall_s", 0.0))
+            continue
         wall += w
         iters += int(stats["iter_count"])
-        o2.set_initial(sol2.value_variables())
+        attempts.append({"stage": 1, "guess": name, "eps_v": ladder[0],
+                         "status": str(stats["return_status"]),
+                         "iterations": int(stats["iter_count"]), "wall_s": w,
+                         "t_opt_s": float(sol.value(big_t))})
+        seeds.append((float(sol.value(big_t)), np.asarray(sol.value(xn)),
+                      np.asarray(sol.value(un))))
+    if not seeds:
+        raise OptimalControlError(
+            f"{what}: stage 1 solved from no initial guess ("
+            + ", ".join(f"{a['guess']}: {a['status']}" for a in attempts) + ")",
+            status=str(attempts[-1]["status"]), stats={"attempts": attempts})
+    seeds.sort(key=lambda s: s[0])
+    # stage 2: substeps Radau steps per interval along the eps_v ladder, warm-started
+    o2, t2, x2, u2, st2, pp2 = _parking_nlp(f, tau, x0, n, substeps, bounds, len(p))
+    frac = np.linspace(0.0, 1.0, 3 * substeps + 1)[1:]
+    solved: list[dict[str, Any]] = []
+    best = None
+    for t1, x1, u1 in seeds:  # the first rung from each stage-1 optimum until one solves
+        o2.set_initial(t2, t1)
+        o2.set_initial(x2, x1)
+        o2.set_initial(u2, u1)
+        for k, xs in enumerate(st2):  # the stage points on the chord between the nodes
+            o2.set_initial(xs, x1[:, k:k + 1] + np.outer(x1[:, k + 1] - x1[:, k], frac))
+        o2.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
+        o2.set_value(pp2, with_eps(ladder[0]))
+        try:
+            sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(ladder[0])})")
+        except OptimalControlError as exc:
+            solved.append({"eps_v": ladder[0], "status": exc.status, **_fail_stats(exc)})
+            wall += float(exc.stats.get("wall_s", 0.0))
+            continue
+        best = (ladder[0], sol2, stats, w)
+        break
+    if best is None:
+        raise OptimalControlError(
+            f"{what}: stage 2 at eps_v = {fmt(ladder[0])} solved from no stage-1 optimum "
+            f"({', '.join(str(s['status']) for s in solved)})",
+            status=str(solved[-1]["status"]), stats={"attempts": attempts + solved})
+    for eps in ladder:
+        if eps != ladder[0]:
+            o2.solver("ipopt", _ipopt_opts(max_iter, wall_s=RUNG_WALL_S))
+            o2.set_initial(best[1].value_variables())
+            o2.set_value(pp2, with_eps(eps))
+            try:
+                sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(eps)})")
+            except OptimalControlError as exc:
+                solved.append({"eps_v": eps, "status": exc.status, **_fail_stats(exc)})
+                wall += float(exc.stats.get("wall_s", 0.0))
+                break
+            best = (eps, sol2, stats, w)
+        sol2, stats, w = best[1:]
+        wall += w
+        iters += int(stats["iter_count"])
         solved.append({"eps_v": eps, "status": str(stats["return_status"]),
-                       "t_opt_s": float(sol2.value(t2)), "iterations": int(stats["iter_count"])})
-        best = (eps, sol2, stats)
-    assert best is not None
-    eps_solved, sol, stats = best
+                       "t_opt_s": float(sol2.value(t2)), "iterations": int(stats["iter_count"]),
+                       "wall_s": w})
+    eps_solved, sol, stats, _ = best
     t_opt = float(sol.value(t2))
     x = np.asarray(sol.value(x2)).T
     u = np.asarray(sol.value(u2)).T.reshape(n, nu)
@@ -495,7 +554,7 @@ def parking(start: Start | None = None, setup: Setup | None = None,
                       "refinements": refinements, "eps_v_plant": eps_plant,
                       "eps_v_solved": eps_solved,
                       "plant_eps_v_reached": eps_solved == eps_plant,
-                      "continuation": solved,
+                      "continuation": solved, "stage1_attempts": attempts,
                       "replay_defect_per_state": dict(zip(labels, defects.tolist(),
                                                           strict=True)),
                       "open_loop_replay": {
@@ -533,10 +592,20 @@ def _replay_open_loop(f: Any, p: NDArray[np.float64], t: NDArray[np.float64],
     return z
 
 
+def _kinematic_guesses(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: float,
+                       t_guess: float | None
+                       ) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64], float]]:
+    """The pure-rolling guesses of :func:`_kinematic_guess`, forwards and backwards."""
+    return {"forward": _kinematic_guess(x0, n, rb, v_max, t_guess),
+            "reverse": _kinematic_guess(x0, n, rb, v_max, t_guess, reverse=True)}
+
+
 def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: float,
-                     t_guess: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                                     float]:
+                     t_guess: float | None, reverse: bool = False
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """A pure-rolling path at 60 % of the bound: turn to the goal, drive, turn to 0.
+
+    ``reverse``: turn the back to the goal and drive backwards.
 
     Returns node states ``(8, n+1)`` (the design state and the wheel speeds), wheel
     accelerations ``(2, n)`` and ``T``: consistent with the kinematics (Eq. 9), so the
@@ -546,9 +615,11 @@ def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: fl
     w = v / rb.b
     dist = math.hypot(x0[0], x0[1])
     head = math.atan2(-x0[1], -x0[0])
+    if reverse:
+        head, v = head + math.pi, -v
     turn1 = math.atan2(math.sin(head - x0[2]), math.cos(head - x0[2]))
     turn2 = math.atan2(math.sin(-head), math.cos(-head))
-    segs = [(abs(turn1) / w, 0.0, math.copysign(w, turn1)), (dist / v, v, 0.0),
+    segs = [(abs(turn1) / w, 0.0, math.copysign(w, turn1)), (dist / abs(v), v, 0.0),
             (abs(turn2) / w, 0.0, math.copysign(w, turn2))]
     total = sum(s[0] for s in segs)
     big_t = t_guess if t_guess is not None else max(total, 0.1)
