@@ -86,6 +86,15 @@ REFINE_FACTOR = 4
 #: rung that hits it ends Maximum_WallTime_Exceeded and the last success is the result.
 #: Measured without it: a failing eps_v = 0.001 rung took 478 s for its 600 iterations.
 RUNG_WALL_S = 60.0
+#: a failed rung after the first is retried at most this many times in all at the
+#: geometric mean of its eps_v and the last solved one
+MAX_BISECT = 2
+#: primal-dual warm start of the rungs after the first
+WARM_DUALS = True
+#: per-interval replay tolerance [m, rad] a solved rung must meet to be the result
+#: (a tenth of the settle box)
+REPLAY_POS_M = 1e-3
+REPLAY_PHI_RAD = 1e-3
 #: typical magnitudes of the NLP's variables (``opti.set_linear_scale``): the design state
 #: ``[x0, y0, phi, eta', v1, v2]`` [m, m, rad, m/s, m/s, m/s], the wheel speeds [rad/s] and
 #: the wheel accelerations [rad/s^2] (peaks ~2,500). Unscaled, IPOPT crawled along a flat
@@ -216,13 +225,22 @@ def _shoot(opti: Any, f: Callable[[Any, Any], Any], xk: Any, uk: Any, h: Any, nx
 
 
 def _ipopt_opts(max_iter: int = 3000, print_level: int = 0,
-                wall_s: float | None = None) -> dict[str, Any]:
-    """IPOPT on the NLP expanded to SX (2-3x faster per iteration than the MX graph)."""
+                wall_s: float | None = None, warm: bool = False) -> dict[str, Any]:
+    """IPOPT on the NLP expanded to SX (2-3x faster per iteration than the MX graph).
+
+    ``warm``: a primal-dual warm start (the multipliers of the last solve are set as
+    initial values by the caller) with a small initial barrier parameter.
+    """
     opts: dict[str, Any] = {"expand": True, "ipopt.print_level": print_level,
                             "print_time": False, "ipopt.sb": "yes",
                             "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8}
     if wall_s is not None:
         opts["ipopt.max_wall_time"] = wall_s
+    if warm:
+        opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5,
+                     "ipopt.warm_start_bound_push": 1e-6,
+                     "ipopt.warm_start_slack_bound_push": 1e-6,
+                     "ipopt.warm_start_mult_bound_push": 1e-6})
     return opts
 
 
@@ -482,29 +500,65 @@ def parking(start: Start | None = None, setup: Setup | None = None,
             f"{what}: stage 2 at eps_v = {fmt(ladder[0])} solved from no stage-1 optimum "
             f"({', '.join(str(s['status']) for s in solved)})",
             status=str(solved[-1]["status"]), stats={"attempts": attempts + solved})
-    for eps in ladder:
-        if eps != ladder[0]:
-            o2.solver("ipopt", _ipopt_opts(max_iter, wall_s=RUNG_WALL_S))
-            o2.set_initial(best[1].value_variables())
-            o2.set_value(pp2, with_eps(eps))
-            try:
-                sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(eps)})")
-            except OptimalControlError as exc:
-                solved.append({"eps_v": eps, "status": exc.status, **_fail_stats(exc)})
-                wall += float(exc.stats.get("wall_s", 0.0))
+    rungs: list[tuple[float, Any, dict[str, Any], dict[str, Any]]] = []
+
+    def keep(eps: float, sol2: Any, stats: dict[str, Any], w: float) -> None:
+        entry = {"eps_v": eps, "status": str(stats["return_status"]),
+                 "t_opt_s": float(sol2.value(t2)), "iterations": int(stats["iter_count"]),
+                 "wall_s": w}
+        solved.append(entry)
+        rungs.append((eps, sol2, stats, entry))
+
+    keep(*best)
+    wall += best[3]
+    iters += int(best[2]["iter_count"])
+    # the later rungs; a failed rung is bisected (geometric mean with the last solved
+    # eps_v, at most MAX_BISECT times in all) before the continuation gives up
+    todo = list(ladder[1:])
+    bisected = 0
+    while todo:
+        eps = todo[0]
+        o2.solver("ipopt", _ipopt_opts(max_iter, wall_s=RUNG_WALL_S, warm=WARM_DUALS))
+        o2.set_initial(best[1].value_variables())
+        if WARM_DUALS:
+            o2.set_initial(o2.lam_g, best[1].value(o2.lam_g))
+        o2.set_value(pp2, with_eps(eps))
+        try:
+            sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(eps)})")
+        except OptimalControlError as exc:
+            solved.append({"eps_v": eps, "status": exc.status, **_fail_stats(exc)})
+            wall += float(exc.stats.get("wall_s", 0.0))
+            if bisected >= MAX_BISECT:
                 break
-            best = (eps, sol2, stats, w)
-        sol2, stats, w = best[1:]
+            bisected += 1
+            todo.insert(0, math.sqrt(best[0] * eps))
+            continue
+        todo.pop(0)
+        best = (eps, sol2, stats, w)
         wall += w
         iters += int(stats["iter_count"])
-        solved.append({"eps_v": eps, "status": str(stats["return_status"]),
-                       "t_opt_s": float(sol2.value(t2)), "iterations": int(stats["iter_count"]),
-                       "wall_s": w})
-    eps_solved, sol, stats, _ = best
-    t_opt = float(sol.value(t2))
-    x = np.asarray(sol.value(x2)).T
-    u = np.asarray(sol.value(u2)).T.reshape(n, nu)
-    t = np.linspace(0.0, t_opt, n + 1)
+        keep(*best)
+    # the result: the solved rung of smallest eps_v whose per-interval CVODES replay lands
+    # within REPLAY_POS_M / REPLAY_PHI_RAD of every next node (smaller eps_v, stiffer
+    # crossings of zero ground speed, larger defects); if none does, the smallest eps_v
+    # solved, and replay_within_tolerance says so
+    chosen = None
+    for eps, sol2, stats, entry in reversed(rungs):
+        tr = float(sol2.value(t2))
+        xr = np.asarray(sol2.value(x2)).T
+        ur = np.asarray(sol2.value(u2)).T.reshape(n, nu)
+        tt = np.linspace(0.0, tr, n + 1)
+        per = _interval_defects(f, with_eps(eps), tt, xr, ur)
+        entry["replay_pose_defect_m"] = float(np.max(np.hypot(per[:, 0], per[:, 1])))
+        entry["replay_heading_defect_rad"] = float(np.max(per[:, 2]))
+        ok = (entry["replay_pose_defect_m"] <= REPLAY_POS_M
+              and entry["replay_heading_defect_rad"] <= REPLAY_PHI_RAD)
+        if chosen is None or ok:
+            chosen = (eps, stats, tr, xr, ur, tt, ok)
+        if ok:
+            break
+    assert chosen is not None
+    eps_solved, stats, t_opt, x, u, t, replay_ok = chosen
     pe = with_eps(eps_solved)
     # mesh refinement: an interval whose replay misses its next node by more than
     # REFINE_TOL in any state (a wheel's ground speed crossing zero inside it, where the
@@ -554,6 +608,9 @@ def parking(start: Start | None = None, setup: Setup | None = None,
                       "refinements": refinements, "eps_v_plant": eps_plant,
                       "eps_v_solved": eps_solved,
                       "plant_eps_v_reached": eps_solved == eps_plant,
+                      "replay_within_tolerance": replay_ok,
+                      "replay_tolerance": {"position_m": REPLAY_POS_M,
+                                           "heading_rad": REPLAY_PHI_RAD},
                       "continuation": solved, "stage1_attempts": attempts,
                       "replay_defect_per_state": dict(zip(labels, defects.tolist(),
                                                           strict=True)),
