@@ -328,11 +328,13 @@ def _augmented(rhs: Any, forces: Any) -> tuple[Any, Any]:
 
 def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int,
                  substeps: int | Sequence[int], bounds: Bounds, n_p: int
-                 ) -> tuple[Any, Any, Any, Any, list[Any], Any]:
+                 ) -> tuple[Any, Any, Any, Any, list[Any], Any, Any]:
     """The parking NLP on ``n`` intervals of ``substeps`` Radau IIA steps each.
 
     The wheel-speed bound holds at every stage point (they include every node but the
     first, where the wheels are at rest), the torque bound at every stage point and node.
+    The final heading is within the tolerance of the parameter ``phi_goal`` (0 or
+    ``+-2 pi``: the controllers' settle box wraps the heading).
     """
     import casadi as ca
 
@@ -342,6 +344,7 @@ def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int,
     xn = opti.variable(nx, n + 1)
     un = opti.variable(nu, n)
     pp = opti.parameter(n_p)
+    phi_goal = opti.parameter()
     xsc = np.asarray(X_SCALE)[:, None]
     opti.set_linear_scale(xn, np.tile(xsc, (1, n + 1)))
     opti.set_linear_scale(un, np.full((nu, n), U_SCALE))
@@ -362,13 +365,13 @@ def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int,
     opti.subject_to(xn[:6, 0] == x0)
     opti.subject_to(xn[6:, 0] == 0)  # at rest: the wheels too
     opti.subject_to(xn[0, n] ** 2 + xn[1, n] ** 2 <= SETTLE_POS_M ** 2)
-    opti.subject_to(opti.bounded(-SETTLE_PHI_RAD, xn[2, n], SETTLE_PHI_RAD))
+    opti.subject_to(opti.bounded(-SETTLE_PHI_RAD, xn[2, n] - phi_goal, SETTLE_PHI_RAD))
     opti.subject_to(xn[3:, n] == 0)  # at rest with the wheels stopped: an equilibrium
     opti.subject_to(opti.bounded(0.05, big_t, 120.0))
     # objective: T, plus a tiny smoothness term on the wheel accelerations against the
     # chattering of singular arcs (weight 1e-10 s per (rad/s^2)^2)
     opti.minimize(big_t + 1e-10 * ca.sumsqr(un[:, 1:] - un[:, :-1]))
-    return opti, big_t, xn, un, stages, pp
+    return opti, big_t, xn, un, stages, pp, phi_goal
 
 
 def parking(start: Start | None = None, setup: Setup | None = None,
@@ -439,35 +442,36 @@ def parking(start: Start | None = None, setup: Setup | None = None,
 
     # stage 1: one Radau step per interval at the first rung, from each pure-rolling guess
     # (forwards and backwards to the goal); the solved ones, best T first, seed stage 2
-    opti, big_t, xn, un, stages, pp = _parking_nlp(f, tau, x0, n, 1, bounds, len(p))
+    opti, big_t, xn, un, stages, pp, pg = _parking_nlp(f, tau, x0, n, 1, bounds, len(p))
     opti.set_value(pp, with_eps(ladder[0]))
     opti.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
     attempts: list[dict[str, Any]] = []
-    seeds: list[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = []
+    seeds: list[tuple[float, NDArray[np.float64], NDArray[np.float64], float]] = []
     wall, iters = 0.0, 0
-    for name, (guess, ug, t0) in _kinematic_guesses(x0, n, rb, rb.r * bounds.w_max,
-                                                    t_guess).items():
+    for (name, goal), (guess, ug, t0) in _kinematic_guesses(x0, n, rb, rb.r * bounds.w_max,
+                                                            t_guess).items():
+        opti.set_value(pg, goal)
         opti.set_initial(xn, guess)
         for k, xs in enumerate(stages):
             opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3, axis=1))
         opti.set_initial(big_t, t0)
         opti.set_initial(un, ug)
         try:
-            sol, stats, w = _solve(opti, f"{what} (stage 1, {name} guess, "
-                                         f"eps_v = {fmt(ladder[0])})")
+            sol, stats, w = _solve(opti, f"{what} (stage 1, {name} guess to phi = "
+                                         f"{fmt(goal)}, eps_v = {fmt(ladder[0])})")
         except OptimalControlError as exc:
-            attempts.append({"stage": 1, "guess": name, "eps_v": ladder[0],
+            attempts.append({"stage": 1, "guess": name, "phi_goal": goal, "eps_v": ladder[0],
                              "status": exc.status, **_fail_stats(exc)})
             wall += float(exc.stats.get("wall_s", 0.0))
             continue
         wall += w
         iters += int(stats["iter_count"])
-        attempts.append({"stage": 1, "guess": name, "eps_v": ladder[0],
+        attempts.append({"stage": 1, "guess": name, "phi_goal": goal, "eps_v": ladder[0],
                          "status": str(stats["return_status"]),
                          "iterations": int(stats["iter_count"]), "wall_s": w,
                          "t_opt_s": float(sol.value(big_t))})
         seeds.append((float(sol.value(big_t)), np.asarray(sol.value(xn)),
-                      np.asarray(sol.value(un))))
+                      np.asarray(sol.value(un)), goal))
     if not seeds:
         raise OptimalControlError(
             f"{what}: stage 1 solved from no initial guess ("
@@ -475,11 +479,13 @@ def parking(start: Start | None = None, setup: Setup | None = None,
             status=str(attempts[-1]["status"]), stats={"attempts": attempts})
     seeds.sort(key=lambda s: s[0])
     # stage 2: substeps Radau steps per interval along the eps_v ladder, warm-started
-    o2, t2, x2, u2, st2, pp2 = _parking_nlp(f, tau, x0, n, substeps, bounds, len(p))
+    o2, t2, x2, u2, st2, pp2, pg2 = _parking_nlp(f, tau, x0, n, substeps, bounds, len(p))
     frac = np.linspace(0.0, 1.0, 3 * substeps + 1)[1:]
     solved: list[dict[str, Any]] = []
     best = None
-    for t1, x1, u1 in seeds:  # the first rung from each stage-1 optimum until one solves
+    for t1, x1, u1, goal in seeds:  # the first rung from each stage-1 optimum until one solves
+        o2.set_value(pg2, goal)
+        phi_goal = goal
         o2.set_initial(t2, t1)
         o2.set_initial(x2, x1)
         o2.set_initial(u2, u1)
@@ -571,7 +577,8 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         if not bad:
             break
         subs = [s * REFINE_FACTOR if k in bad else s for k, s in enumerate(subs)]
-        o3, t3, x3, u3, st3, pp3 = _parking_nlp(f, tau, x0, n, subs, bounds, len(p))
+        o3, t3, x3, u3, st3, pp3, pg3 = _parking_nlp(f, tau, x0, n, subs, bounds, len(p))
+        o3.set_value(pg3, phi_goal)
         o3.set_initial(t3, t_opt)
         o3.set_initial(x3, x.T)
         o3.set_initial(u3, u.T)
@@ -617,7 +624,7 @@ def parking(start: Start | None = None, setup: Setup | None = None,
                       "open_loop_replay": {
                           "eps_v": eps_solved,
                           "final_position_error_m": float(math.hypot(end[0], end[1])),
-                          "final_heading_error_rad": float(abs(end[2])),
+                          "final_heading_error_rad": _wrapped_abs(end[2]),
                           "defect_position_m": float(math.hypot(end[0] - x[-1, 0],
                                                                 end[1] - x[-1, 1])),
                           "defect_heading_rad": float(abs(end[2] - x[-1, 2])),
@@ -625,16 +632,22 @@ def parking(start: Start | None = None, setup: Setup | None = None,
                       "open_loop_replay_plant_eps": _pose_miss(
                           _replay_open_loop(f, p, t, x[0], u), x[-1]),
                       "final_position_error_m": float(math.hypot(x[-1, 0], x[-1, 1])),
-                      "final_heading_error_rad": float(abs(x[-1, 2])),
+                      "final_heading_error_rad": _wrapped_abs(x[-1, 2]),
+                      "heading_goal_rad": phi_goal,
                       "tolerance": {"position_m": SETTLE_POS_M,
                                     "heading_rad": SETTLE_PHI_RAD,
                                     "at_rest": True}})
 
 
+def _wrapped_abs(phi: float) -> float:
+    """``|phi|`` wrapped to ``[0, pi]`` (the settle box's heading error)."""
+    return float(abs(math.atan2(math.sin(phi), math.cos(phi))))
+
+
 def _pose_miss(end: NDArray[np.float64], node: NDArray[np.float64]) -> dict[str, float]:
     """Final pose error of a replay, absolute and against the optimum's last node."""
     return {"final_position_error_m": float(math.hypot(end[0], end[1])),
-            "final_heading_error_rad": float(abs(end[2])),
+            "final_heading_error_rad": _wrapped_abs(end[2]),
             "defect_position_m": float(math.hypot(end[0] - node[0], end[1] - node[1])),
             "defect_heading_rad": float(abs(end[2] - node[2]))}
 
@@ -651,18 +664,35 @@ def _replay_open_loop(f: Any, p: NDArray[np.float64], t: NDArray[np.float64],
 
 def _kinematic_guesses(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: float,
                        t_guess: float | None
-                       ) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64], float]]:
-    """The pure-rolling guesses of :func:`_kinematic_guess`, forwards and backwards."""
-    return {"forward": _kinematic_guess(x0, n, rb, v_max, t_guess),
-            "reverse": _kinematic_guess(x0, n, rb, v_max, t_guess, reverse=True)}
+                       ) -> dict[tuple[str, float],
+                                 tuple[NDArray[np.float64], NDArray[np.float64], float]]:
+    """The pure-rolling guesses of :func:`_kinematic_guess`, forwards and backwards, to
+    each final heading of :func:`heading_goals`: ``{(name, phi_goal): guess}``."""
+    return {(name, goal): _kinematic_guess(x0, n, rb, v_max, t_guess, reverse=rev,
+                                           phi_goal=goal)
+            for goal in heading_goals(float(x0[2]))
+            for name, rev in (("forward", False), ("reverse", True))}
+
+
+def heading_goals(phi0: float) -> tuple[float, ...]:
+    """The final headings the parking problem is solved to: 0 and the multiple of
+    ``2 pi`` on the start's side (``2 pi sign(phi0)``; the settle box wraps the heading,
+    and a robot at ``phi0 = 3`` may park faster at ``2 pi`` than at 0). Farther windings
+    need a net turn of more than ``2 pi - |phi0|`` beyond these two and are not tried."""
+    if phi0 == 0.0:
+        return (0.0,)
+    return (0.0, math.copysign(2.0 * math.pi, phi0))
 
 
 def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: float,
-                     t_guess: float | None, reverse: bool = False
+                     t_guess: float | None, reverse: bool = False,
+                     phi_goal: float | None = None
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """A pure-rolling path at 60 % of the bound: turn to the goal, drive, turn to 0.
 
-    ``reverse``: turn the back to the goal and drive backwards.
+    ``reverse``: turn the back to the goal and drive backwards. ``phi_goal``: the last
+    turn ends at exactly this heading (default: the nearest multiple of ``2 pi``, which
+    the wrapped turns reach).
 
     Returns node states ``(8, n+1)`` (the design state and the wheel speeds), wheel
     accelerations ``(2, n)`` and ``T``: consistent with the kinematics (Eq. 9), so the
@@ -676,6 +706,8 @@ def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: fl
         head, v = head + math.pi, -v
     turn1 = math.atan2(math.sin(head - x0[2]), math.cos(head - x0[2]))
     turn2 = math.atan2(math.sin(-head), math.cos(-head))
+    if phi_goal is not None:
+        turn2 = phi_goal - (x0[2] + turn1)
     segs = [(abs(turn1) / w, 0.0, math.copysign(w, turn1)), (dist / abs(v), v, 0.0),
             (abs(turn2) / w, 0.0, math.copysign(w, turn2))]
     total = sum(s[0] for s in segs)

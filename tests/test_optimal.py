@@ -67,7 +67,8 @@ def test_parking_from_the_sec41_start_is_a_lower_bound(sec41: optimal.OcpResult)
     r = sec41
     assert r.status in optimal.SUCCESS
     assert math.hypot(r.x[-1, 0], r.x[-1, 1]) <= optimal.SETTLE_POS_M + 1e-6
-    assert abs(r.x[-1, 2]) <= optimal.SETTLE_PHI_RAD + 1e-6
+    assert abs(r.x[-1, 2] - r.extra["heading_goal_rad"]) <= optimal.SETTLE_PHI_RAD + 1e-6
+    assert r.extra["heading_goal_rad"] in optimal.heading_goals(Start().phi0)
     assert np.max(np.abs(r.x[-1, 3:])) < 1e-6  # at rest
     assert np.max(np.abs(r.x[:, 6:])) <= r.bounds.w_max + 1e-6
     assert r.extra["eps_v_solved"] >= r.extra["eps_v_plant"]
