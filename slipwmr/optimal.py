@@ -13,8 +13,9 @@ Every problem is a CasADi ``Opti`` NLP solved by IPOPT (shipped with casadi) on 
   inputs. Without it the optimum slammed the wheels and exploited the design plant's
   unbounded low-speed slip forces (``F = alpha sr``, ``sr ~ r th'/eps_v`` at rest);
   its replay missed the goal by 4.7 cm / 0.34 rad at the Sec. 4.1 start. End condition:
-  inside the controllers' settle tolerance (``|p| <= 1 cm``, ``|phi| <= 0.01 rad``,
-  :data:`slipwmr.regulation.SETTLE_POS_M`) and at rest (``eta' = v1 = v2 = 0`` with the
+  inside the controllers' settle tolerance (``|p| <= 1 cm``, ``|phi - phi_goal| <= 0.01
+  rad`` with ``phi_goal`` 0 or ``2 pi sign(phi0)``, :func:`heading_goals`: the settle box
+  wraps the heading; :data:`slipwmr.regulation.SETTLE_POS_M`) and at rest (``eta' = v1 = v2 = 0`` with the
   wheels stopped, an equilibrium of the plant), so the robot stays there: the optimal
   time is a lower bound on the settle time of every controller that keeps the same
   bounds from that start (as far as a local NLP optimum can say; the speed
@@ -36,7 +37,9 @@ intervals). Each interval is therefore integrated by ``substeps`` steps of the L
 3-stage Radau IIA method (order 5), their stage equations being constraints of the NLP
 (the bounds hold at every stage point). The result is checked afterwards by replaying
 the optimal inputs with CVODES (BDF, tolerances 1e-10): ``replay_defect`` is the largest
-difference between the replay of one interval from its node and the next node;
+difference between the replay of one interval from its node and the next node (the
+result is the continuation rung of smallest ``eps_v`` whose pose defect is within
+:data:`REPLAY_POS_M` / :data:`REPLAY_PHI_RAD`, see :func:`parking`);
 ``open_loop_replay`` applies all inputs from the start in one go (the goal miss a robot
 would see), at the solved and at the plant's ``eps_v``.
 
@@ -386,12 +389,21 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     plant's unbounded low-speed slip forces, ``F = alpha sr`` with ``sr ~ r th'/eps_v``
     at rest: measured replay defect 4.7 cm / 0.34 rad at the Sec. 4.1 start).
 
-    Stage 1: one Radau step per interval at ``eps_v = 0.1`` m/s from a pure-rolling
-    initial guess. Stage 2: ``substeps`` Radau steps per interval, continued along
-    :data:`EPS_LADDER` down to the plant's ``eps_v``, each solve warm-started from the
-    last. If a rung fails after at least one succeeded, the result is the last success and
-    says so (``extra["eps_v_solved"]``, ``extra["plant_eps_v_reached"]``); if the first
-    fails, :class:`OptimalControlError`.
+    The NLP's variables are scaled (:data:`X_SCALE`, :data:`U_SCALE`) and expanded to SX.
+    Stage 1: one Radau step per interval at ``eps_v = 0.1`` m/s from four pure-rolling
+    initial guesses (forwards and backwards, to each heading of :func:`heading_goals`),
+    every attempt recorded (``extra["stage1_attempts"]``). Stage 2: ``substeps`` Radau
+    steps per interval from the stage-1 optimum of least ``T`` (the next one if it fails),
+    continued along :data:`EPS_LADDER` down to the plant's ``eps_v``, each rung
+    primal-dual warm-started from the last (:data:`WARM_DUALS`) and capped at
+    :data:`RUNG_WALL_S`; a failed rung is bisected (at most :data:`MAX_BISECT` times).
+    Every rung is recorded (``extra["continuation"]``: status, iterations, wall time,
+    ``T``, the per-interval CVODES pose defect). The result is the solved rung of smallest
+    ``eps_v`` whose replay is within :data:`REPLAY_POS_M` / :data:`REPLAY_PHI_RAD` per
+    interval (smaller ``eps_v``, stiffer crossings of zero ground speed, larger defects;
+    if no rung is, the smallest ``eps_v`` solved, ``replay_within_tolerance`` False);
+    ``extra["eps_v_solved"]`` and ``extra["plant_eps_v_reached"]`` say which. If no
+    attempt solves the first rung, :class:`OptimalControlError`.
 
     Args:
         start: the start pose at rest (default the Sec. 4.1 one).

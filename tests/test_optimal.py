@@ -30,6 +30,29 @@ def test_failed_solve_is_a_typed_error_not_a_number() -> None:
     assert exc.value.status  # the solver's status is carried
 
 
+def test_guesses_go_both_ways_to_each_heading_goal() -> None:
+    """Stage 1 starts from a forward and a reverse pure-rolling path to each final heading
+    the settle box accepts (0 and 2 pi sign(phi0)); the old single guess from start 0 of
+    ``start_set(20)`` ended at -2 pi + 0.06 rad against a terminal box at 0."""
+    assert optimal.heading_goals(0.0) == (0.0,)
+    assert optimal.heading_goals(-0.5) == (0.0, -2 * math.pi)
+    assert optimal.heading_goals(3.0) == (0.0, 2 * math.pi)
+    rb = RobotParams()
+    s = optimal.start_set(20)[0]  # phi0 = -2.55
+    g = optimal._kinematic_guesses(s.state(), 32, rb, rb.r * 60.0, None)
+    assert set(g) == {(d, h) for d in ("forward", "reverse") for h in (0.0, -2 * math.pi)}
+    for (direction, goal), (x, a, t) in g.items():
+        assert x.shape == (8, 33) and a.shape == (2, 32) and t > 0
+        assert np.allclose(x[:, 0], [*s.state(), 0.0, 0.0])
+        assert np.allclose(x[3:, -1], 0.0)  # ends at rest
+        # ends at its own heading goal (to 0.13 rad: midpoint-sampled segments)
+        assert abs(x[2, -1] - goal) < 0.2
+        assert math.hypot(x[0, -1], x[1, -1]) < 0.05
+        drive = (x[4] + x[5]) / 2  # the wheel-centre mean speed
+        assert (drive.min() < -1.0) if direction == "reverse" else (drive.max() > 1.0)
+        assert (drive.max() <= 1e-12) if direction == "reverse" else (drive.min() >= -1e-12)
+
+
 def test_start_set_is_seeded_and_off_the_goal() -> None:
     a, b = optimal.start_set(20, seed=3), optimal.start_set(20, seed=3)
     assert a == b and len(a) == 20
@@ -101,6 +124,39 @@ def test_parking_keeps_the_torque_and_wheel_speed_bounds(sec41: optimal.OcpResul
     # the torque bound binds: the optimum is not the wheel-slamming one of the first version
     assert r.extra["peak_node_torque_N_m"] > 0.9 * r.bounds.tau_max
     assert r.t_opt_s > 0.5
+
+
+@pytest.mark.slow
+def test_a_start_that_used_to_fail_solves_and_records_its_stages() -> None:
+    """Start 7 of ``start_set(20)`` ended Maximum_Iterations_Exceeded (3,000 iterations of
+    stage 1) before the variables were scaled; now it solves (measured 9-25 s)."""
+    from slipwmr.regulation import simulate_regulation
+
+    s = optimal.start_set(20)[7]
+    r = optimal.parking(s)
+    assert r.status in optimal.SUCCESS
+    att = r.extra["stage1_attempts"]
+    assert len(att) == 4 and all(a["status"] and a["wall_s"] is not None for a in att)
+    goal = r.extra["heading_goal_rad"]
+    assert goal in optimal.heading_goals(s.phi0)
+    assert abs(r.x[-1, 2] - goal) <= optimal.SETTLE_PHI_RAD + 1e-6
+    assert math.hypot(r.x[-1, 0], r.x[-1, 1]) <= optimal.SETTLE_POS_M + 1e-6
+    # the result is the solved rung of smallest eps_v whose replay is within tolerance
+    tol = r.extra["replay_tolerance"]
+    rungs = [c for c in r.extra["continuation"] if "replay_pose_defect_m" in c]
+    chosen = [c for c in rungs if c["eps_v"] == r.extra["eps_v_solved"]][-1]
+    assert chosen["t_opt_s"] == pytest.approx(r.t_opt_s)
+    within = (chosen["replay_pose_defect_m"] <= tol["position_m"]
+              and chosen["replay_heading_defect_rad"] <= tol["heading_rad"])
+    assert within is r.extra["replay_within_tolerance"]
+    for c in rungs:
+        if c["eps_v"] < r.extra["eps_v_solved"]:  # rejected: out of tolerance
+            assert (c["replay_pose_defect_m"] > tol["position_m"]
+                    or c["replay_heading_defect_rad"] > tol["heading_rad"])
+    for law in ("corrected", "baseline"):  # measured 94.5 s and 22.4 s
+        m = simulate_regulation(law, s).metrics
+        assert m["max_wheel_speed_rad_s"] <= r.bounds.w_max
+        assert r.t_opt_s <= m["settle_time_s"]
 
 
 def test_cli_refuses_bad_input_and_writes_nothing(tmp_path: Any) -> None:
