@@ -17,9 +17,9 @@ Every problem is a CasADi ``Opti`` NLP solved by IPOPT (shipped with casadi) on 
   rad`` with ``phi_goal`` 0 or ``2 pi sign(phi0)``, :func:`heading_goals`: the settle box
   wraps the heading; :data:`slipwmr.regulation.SETTLE_POS_M`) and at rest
   (``eta' = v1 = v2 = 0`` with the wheels stopped, an equilibrium of the plant), so the
-  robot stays there: the optimal time is a lower bound on the settle time of every controller that keeps the same
-  bounds from that start (as far as a local NLP optimum can say; the speed
-  regularisation it was solved at is recorded, ``eps_v_solved``).
+  robot stays there: the optimal time is a lower bound on the settle time of every
+  controller that keeps the same bounds from that start (as far as a local NLP optimum
+  can say; the speed regularisation it was solved at is recorded, ``eps_v_solved``).
 * :func:`steady_turn` — the steady-state optimum of turning on the **full plant**
   ``model_full_rhs`` (Magic Formula tyres, wheel spin, torque inputs): the smallest circle
   at a given speed of ``P_o`` among the plant's equilibria in the body frame, under
