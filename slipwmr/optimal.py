@@ -869,6 +869,8 @@ def run(args: argparse.Namespace) -> int:
     with atomic_output_dir(out) as tmp:
         (Path(tmp) / "optimal.json").write_text(dumps_json(res.to_json()))
     print(f"optimal parking time {res.t_opt_s:.4f} s ({res.status}, {res.iterations} "
-          f"iterations, {res.solve_time_s:.2f} s); optimal.json written to {out}")
+          f"iterations, {res.solve_time_s:.2f} s; eps_v = {fmt(res.extra['eps_v_solved'])}, "
+          f"replay within tolerance: {res.extra['replay_within_tolerance']}); "
+          f"optimal.json written to {out}")
     return 0
 
