@@ -106,8 +106,10 @@ def test_parking_from_the_sec41_start_is_a_lower_bound(sec41: optimal.OcpResult)
 def test_parking_discretisation_is_accurate(sec41: optimal.OcpResult) -> None:
     """The replay defect of the first version (4.7 cm / 0.34 rad) is gone with the torque
     bound: each interval replayed by CVODES lands within 1 mm / 1 mrad of the next node
-    (measured 0.08 mm / 0.37 mrad), and the whole input sequence applied open loop from
-    the start within 1 cm / 0.01 rad of the optimum's end (the robot's view of it)."""
+    (measured 0.07 mm / 0.48 mrad at the eps_v = 0.03 the result is solved at; the rungs
+    below it, down to 0.001, reach 1.3 cm / 0.017 rad and are not the result), and the
+    whole input sequence applied open loop from the start within 1 cm / 0.01 rad of the
+    optimum's end (the robot's view of it)."""
     d = sec41.extra["replay_defect_per_state"]
     assert max(d["x0"], d["y0"]) < 1e-3 and d["phi"] < 1e-3
     ol = sec41.extra["open_loop_replay"]
