@@ -283,12 +283,6 @@ def _cvodes(f: Any, p: NDArray[np.float64], nx: int, nu: int) -> Any:
                          0.0, 1.0, {"abstol": 1e-10, "reltol": 1e-10})
 
 
-def _replay(f: Any, p: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
-            u: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Per state, the largest |CVODES(x_k, u_k, h) - x_{k+1}| over the intervals (BDF)."""
-    return np.max(_interval_defects(f, p, t, x, u), axis=0)
-
-
 def _interval_defects(f: Any, p: NDArray[np.float64], t: NDArray[np.float64],
                       x: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
     """``|CVODES(x_k, u_k, h) - x_{k+1}|`` per interval and state ``(N, nx)``."""
@@ -613,7 +607,11 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         t = np.linspace(0.0, t_opt, n + 1)
         refinements.append({"intervals": bad, "status": str(st["return_status"]),
                             "t_opt_s": t_opt, "iterations": int(st["iter_count"])})
-    defects = _replay(f, pe, t, x, u)
+    per = _interval_defects(f, pe, t, x, u)
+    defects = np.max(per, axis=0)
+    if refinements:  # the tolerance check of the result as refined
+        replay_ok = bool(np.max(np.hypot(per[:, 0], per[:, 1])) <= REPLAY_POS_M
+                         and np.max(per[:, 2]) <= REPLAY_PHI_RAD)
     end = _replay_open_loop(f, pe, t, x[0], u)
     torques = np.array([np.asarray(tau(x[k], u[k], pe)).ravel() for k in range(n)])
     labels = (*info.input("x").labels, *info.input("u").labels)
