@@ -13,12 +13,13 @@ Every problem is a CasADi ``Opti`` NLP solved by IPOPT (shipped with casadi) on 
   inputs. Without it the optimum slammed the wheels and exploited the design plant's
   unbounded low-speed slip forces (``F = alpha sr``, ``sr ~ r th'/eps_v`` at rest);
   its replay missed the goal by 4.7 cm / 0.34 rad at the Sec. 4.1 start. End condition:
-  inside the controllers' settle tolerance (``|p| <= 1 cm``, ``|phi| <= 0.01 rad``,
-  :data:`slipwmr.regulation.SETTLE_POS_M`) and at rest (``eta' = v1 = v2 = 0`` with the
-  wheels stopped, an equilibrium of the plant), so the robot stays there: the optimal
-  time is a lower bound on the settle time of every controller that keeps the same
-  bounds from that start (as far as a local NLP optimum can say; the speed
-  regularisation it was solved at is recorded, ``eps_v_solved``).
+  inside the controllers' settle tolerance (``|p| <= 1 cm``, ``|phi - phi_goal| <= 0.01
+  rad`` with ``phi_goal`` 0 or ``2 pi sign(phi0)``, :func:`heading_goals`: the settle box
+  wraps the heading; :data:`slipwmr.regulation.SETTLE_POS_M`) and at rest
+  (``eta' = v1 = v2 = 0`` with the wheels stopped, an equilibrium of the plant), so the
+  robot stays there: the optimal time is a lower bound on the settle time of every
+  controller that keeps the same bounds from that start (as far as a local NLP optimum
+  can say; the speed regularisation it was solved at is recorded, ``eps_v_solved``).
 * :func:`steady_turn` — the steady-state optimum of turning on the **full plant**
   ``model_full_rhs`` (Magic Formula tyres, wheel spin, torque inputs): the smallest circle
   at a given speed of ``P_o`` among the plant's equilibria in the body frame, under
@@ -39,7 +40,9 @@ intervals). Each interval is therefore integrated by ``substeps`` steps of the L
 3-stage Radau IIA method (order 5), their stage equations being constraints of the NLP
 (the bounds hold at every stage point). The result is checked afterwards by replaying
 the optimal inputs with CVODES (BDF, tolerances 1e-10): ``replay_defect`` is the largest
-difference between the replay of one interval from its node and the next node;
+difference between the replay of one interval from its node and the next node (the
+result is the continuation rung of smallest ``eps_v`` whose pose defect is within
+:data:`REPLAY_POS_M` / :data:`REPLAY_PHI_RAD`, see :func:`parking`);
 ``open_loop_replay`` applies all inputs from the start in one go (the goal miss a robot
 would see), at the solved and at the plant's ``eps_v``.
 
@@ -85,6 +88,27 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: Radau steps are multiplied by REFINE_FACTOR
 REFINE_TOL = 1e-3
 REFINE_FACTOR = 4
+#: wall-time cap [s] of each continuation rung after the first (IPOPT max_wall_time): a
+#: rung that hits it ends Maximum_WallTime_Exceeded and the last success is the result.
+#: Measured without it: a failing eps_v = 0.001 rung took 478 s for its 600 iterations.
+RUNG_WALL_S = 60.0
+#: a failed rung after the first is retried at most this many times in all at the
+#: geometric mean of its eps_v and the last solved one
+MAX_BISECT = 2
+#: primal-dual warm start of the rungs after the first
+WARM_DUALS = True
+#: per-interval replay tolerance [m, rad] a solved rung must meet to be the result
+#: (a tenth of the settle box)
+REPLAY_POS_M = 1e-3
+REPLAY_PHI_RAD = 1e-3
+#: typical magnitudes of the NLP's variables (``opti.set_linear_scale``): the design state
+#: ``[x0, y0, phi, eta', v1, v2]`` [m, m, rad, m/s, m/s, m/s], the wheel speeds [rad/s] and
+#: the wheel accelerations [rad/s^2] (peaks ~2,500). Unscaled, IPOPT crawled along a flat
+#: valley after reaching feasibility (dual infeasibility ~1e-4, T falling 1e-5 per
+#: iteration) and 3 of the 20 starts of ``start_set(20)`` ended Maximum_Iterations_Exceeded
+#: at 3,000 iterations of the first stage; scaled, those three solve it in 95-438.
+X_SCALE = (1.0, 1.0, 1.0, 0.1, 1.0, 1.0, 30.0, 30.0)
+U_SCALE = 300.0
 
 
 @dataclass(frozen=True)
@@ -206,9 +230,29 @@ def _shoot(opti: Any, f: Callable[[Any, Any], Any], xk: Any, uk: Any, h: Any, nx
     return start, xs
 
 
-def _ipopt_opts(max_iter: int = 3000, print_level: int = 0) -> dict[str, Any]:
-    return {"ipopt.print_level": print_level, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8}
+def _ipopt_opts(max_iter: int = 3000, print_level: int = 0,
+                wall_s: float | None = None, warm: bool = False) -> dict[str, Any]:
+    """IPOPT on the NLP expanded to SX (2-3x faster per iteration than the MX graph).
+
+    ``warm``: a primal-dual warm start (the multipliers of the last solve are set as
+    initial values by the caller) with a small initial barrier parameter.
+    """
+    opts: dict[str, Any] = {"expand": True, "ipopt.print_level": print_level,
+                            "print_time": False, "ipopt.sb": "yes",
+                            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8}
+    if wall_s is not None:
+        opts["ipopt.max_wall_time"] = wall_s
+    if warm:
+        opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5,
+                     "ipopt.warm_start_bound_push": 1e-6,
+                     "ipopt.warm_start_slack_bound_push": 1e-6,
+                     "ipopt.warm_start_mult_bound_push": 1e-6})
+    return opts
+
+
+def _fail_stats(exc: OptimalControlError) -> dict[str, Any]:
+    """Iterations and wall time of a failed solve (from the error's statistics)."""
+    return {"iterations": exc.stats.get("iter_count"), "wall_s": exc.stats.get("wall_s")}
 
 
 def _solve(opti: Any, what: str) -> tuple[Any, dict[str, Any], float]:
@@ -217,6 +261,7 @@ def _solve(opti: Any, what: str) -> tuple[Any, dict[str, Any], float]:
         sol = opti.solve()
     except RuntimeError as exc:
         stats = dict(opti.stats())
+        stats["wall_s"] = time.perf_counter() - t0
         status = str(stats.get("return_status", "unknown"))
         raise OptimalControlError(
             f"{what}: IPOPT did not solve the problem (status {status}, "
@@ -239,12 +284,6 @@ def _cvodes(f: Any, p: NDArray[np.float64], nx: int, nu: int) -> Any:
     ode = hs * f(xs, us, p)
     return ca.integrator("replay", "cvodes", {"x": xs, "p": ca.vertcat(us, hs), "ode": ode},
                          0.0, 1.0, {"abstol": 1e-10, "reltol": 1e-10})
-
-
-def _replay(f: Any, p: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
-            u: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Per state, the largest |CVODES(x_k, u_k, h) - x_{k+1}| over the intervals (BDF)."""
-    return np.max(_interval_defects(f, p, t, x, u), axis=0)
 
 
 def _interval_defects(f: Any, p: NDArray[np.float64], t: NDArray[np.float64],
@@ -289,11 +328,13 @@ def _augmented(rhs: Any, forces: Any) -> tuple[Any, Any]:
 
 def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int,
                  substeps: int | Sequence[int], bounds: Bounds, n_p: int
-                 ) -> tuple[Any, Any, Any, Any, list[Any], Any]:
+                 ) -> tuple[Any, Any, Any, Any, list[Any], Any, Any]:
     """The parking NLP on ``n`` intervals of ``substeps`` Radau IIA steps each.
 
     The wheel-speed bound holds at every stage point (they include every node but the
     first, where the wheels are at rest), the torque bound at every stage point and node.
+    The final heading is within the tolerance of the parameter ``phi_goal`` (0 or
+    ``+-2 pi``: the controllers' settle box wraps the heading).
     """
     import casadi as ca
 
@@ -303,12 +344,17 @@ def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int,
     xn = opti.variable(nx, n + 1)
     un = opti.variable(nu, n)
     pp = opti.parameter(n_p)
+    phi_goal = opti.parameter()
+    xsc = np.asarray(X_SCALE)[:, None]
+    opti.set_linear_scale(xn, np.tile(xsc, (1, n + 1)))
+    opti.set_linear_scale(un, np.full((nu, n), U_SCALE))
     stages = []
     subs = [substeps] * n if isinstance(substeps, int) else list(substeps)
     for k in range(n):
         end, xs = _shoot(opti, lambda x, u: f(x, u, pp), xn[:, k], un[:, k], big_t / n, nx,
                          subs[k])
         stages.append(xs)
+        opti.set_linear_scale(xs, np.tile(xsc, (1, xs.shape[1])))
         opti.subject_to(xn[:, k + 1] == end)
         for j in range(xs.shape[1]):
             opti.subject_to(opti.bounded(-bounds.tau_max, tau(xs[:, j], un[:, k], pp),
@@ -319,13 +365,13 @@ def _parking_nlp(f: Any, tau: Any, x0: NDArray[np.float64], n: int,
     opti.subject_to(xn[:6, 0] == x0)
     opti.subject_to(xn[6:, 0] == 0)  # at rest: the wheels too
     opti.subject_to(xn[0, n] ** 2 + xn[1, n] ** 2 <= SETTLE_POS_M ** 2)
-    opti.subject_to(opti.bounded(-SETTLE_PHI_RAD, xn[2, n], SETTLE_PHI_RAD))
+    opti.subject_to(opti.bounded(-SETTLE_PHI_RAD, xn[2, n] - phi_goal, SETTLE_PHI_RAD))
     opti.subject_to(xn[3:, n] == 0)  # at rest with the wheels stopped: an equilibrium
     opti.subject_to(opti.bounded(0.05, big_t, 120.0))
     # objective: T, plus a tiny smoothness term on the wheel accelerations against the
     # chattering of singular arcs (weight 1e-10 s per (rad/s^2)^2)
     opti.minimize(big_t + 1e-10 * ca.sumsqr(un[:, 1:] - un[:, :-1]))
-    return opti, big_t, xn, un, stages, pp
+    return opti, big_t, xn, un, stages, pp, phi_goal
 
 
 def parking(start: Start | None = None, setup: Setup | None = None,
@@ -340,12 +386,21 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     plant's unbounded low-speed slip forces, ``F = alpha sr`` with ``sr ~ r th'/eps_v``
     at rest: measured replay defect 4.7 cm / 0.34 rad at the Sec. 4.1 start).
 
-    Stage 1: one Radau step per interval at ``eps_v = 0.1`` m/s from a pure-rolling
-    initial guess. Stage 2: ``substeps`` Radau steps per interval, continued along
-    :data:`EPS_LADDER` down to the plant's ``eps_v``, each solve warm-started from the
-    last. If a rung fails after at least one succeeded, the result is the last success and
-    says so (``extra["eps_v_solved"]``, ``extra["plant_eps_v_reached"]``); if the first
-    fails, :class:`OptimalControlError`.
+    The NLP's variables are scaled (:data:`X_SCALE`, :data:`U_SCALE`) and expanded to SX.
+    Stage 1: one Radau step per interval at ``eps_v = 0.1`` m/s from four pure-rolling
+    initial guesses (forwards and backwards, to each heading of :func:`heading_goals`),
+    every attempt recorded (``extra["stage1_attempts"]``). Stage 2: ``substeps`` Radau
+    steps per interval from the stage-1 optimum of least ``T`` (the next one if it fails),
+    continued along :data:`EPS_LADDER` down to the plant's ``eps_v``, each rung
+    primal-dual warm-started from the last (:data:`WARM_DUALS`) and capped at
+    :data:`RUNG_WALL_S`; a failed rung is bisected (at most :data:`MAX_BISECT` times).
+    Every rung is recorded (``extra["continuation"]``: status, iterations, wall time,
+    ``T``, the per-interval CVODES pose defect). The result is the solved rung of smallest
+    ``eps_v`` whose replay is within :data:`REPLAY_POS_M` / :data:`REPLAY_PHI_RAD` per
+    interval (smaller ``eps_v``, stiffer crossings of zero ground speed, larger defects;
+    if no rung is, the smallest ``eps_v`` solved, ``replay_within_tolerance`` False);
+    ``extra["eps_v_solved"]`` and ``extra["plant_eps_v_reached"]`` say which. If no
+    attempt solves the first rung, :class:`OptimalControlError`.
 
     Args:
         start: the start pose at rest (default the Sec. 4.1 one).
@@ -385,14 +440,6 @@ def parking(start: Start | None = None, setup: Setup | None = None,
     rb = setup.robot
     what = f"parking from ({fmt(start.x0)}, {fmt(start.y0)}, {fmt(start.phi0)})"
 
-    opti, big_t, xn, un, stages, pp = _parking_nlp(f, tau, x0, n, 1, bounds, len(p))
-    guess, ug, t0 = _kinematic_guess(x0, n, rb, rb.r * bounds.w_max, t_guess)
-    opti.set_initial(xn, guess)
-    for k, xs in enumerate(stages):
-        opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3, axis=1))
-    opti.set_initial(big_t, t0)
-    opti.set_initial(un, ug)
-    opti.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
     eps_idx = list(info.input("p").labels).index("eps_v")
     eps_plant = float(p[eps_idx])
     ladder = [e for e in EPS_LADDER if e > eps_plant] + [eps_plant]
@@ -402,41 +449,131 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         pe[eps_idx] = eps
         return pe
 
+    # stage 1: one Radau step per interval at the first rung, from each pure-rolling guess
+    # (forwards and backwards to the goal); the solved ones, best T first, seed stage 2
+    opti, big_t, xn, un, stages, pp, pg = _parking_nlp(f, tau, x0, n, 1, bounds, len(p))
     opti.set_value(pp, with_eps(ladder[0]))
-    sol, stats, wall = _solve(opti, f"{what} (stage 1, eps_v = {fmt(ladder[0])})")
-    iters = int(stats["iter_count"])
-    o2, t2, x2, u2, st2, pp2 = _parking_nlp(f, tau, x0, n, substeps, bounds, len(p))
-    x1 = np.asarray(sol.value(xn))
-    o2.set_initial(t2, sol.value(big_t))
-    o2.set_initial(x2, x1)
-    o2.set_initial(u2, sol.value(un))
+    opti.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
+    attempts: list[dict[str, Any]] = []
+    seeds: list[tuple[float, NDArray[np.float64], NDArray[np.float64], float]] = []
+    wall, iters = 0.0, 0
+    for (name, goal), (guess, ug, t0) in _kinematic_guesses(x0, n, rb, rb.r * bounds.w_max,
+                                                            t_guess).items():
+        opti.set_value(pg, goal)
+        opti.set_initial(xn, guess)
+        for k, xs in enumerate(stages):
+            opti.set_initial(xs, np.repeat(guess[:, k + 1:k + 2], 3, axis=1))
+        opti.set_initial(big_t, t0)
+        opti.set_initial(un, ug)
+        try:
+            sol, stats, w = _solve(opti, f"{what} (stage 1, {name} guess to phi = "
+                                         f"{fmt(goal)}, eps_v = {fmt(ladder[0])})")
+        except OptimalControlError as exc:
+            attempts.append({"stage": 1, "guess": name, "phi_goal": goal, "eps_v": ladder[0],
+                             "status": exc.status, **_fail_stats(exc)})
+            wall += float(exc.stats.get("wall_s", 0.0))
+            continue
+        wall += w
+        iters += int(stats["iter_count"])
+        attempts.append({"stage": 1, "guess": name, "phi_goal": goal, "eps_v": ladder[0],
+                         "status": str(stats["return_status"]),
+                         "iterations": int(stats["iter_count"]), "wall_s": w,
+                         "t_opt_s": float(sol.value(big_t))})
+        seeds.append((float(sol.value(big_t)), np.asarray(sol.value(xn)),
+                      np.asarray(sol.value(un)), goal))
+    if not seeds:
+        raise OptimalControlError(
+            f"{what}: stage 1 solved from no initial guess ("
+            + ", ".join(f"{a['guess']}: {a['status']}" for a in attempts) + ")",
+            status=str(attempts[-1]["status"]), stats={"attempts": attempts})
+    seeds.sort(key=lambda s: s[0])
+    # stage 2: substeps Radau steps per interval along the eps_v ladder, warm-started
+    o2, t2, x2, u2, st2, pp2, pg2 = _parking_nlp(f, tau, x0, n, substeps, bounds, len(p))
     frac = np.linspace(0.0, 1.0, 3 * substeps + 1)[1:]
-    for k, xs in enumerate(st2):  # the stage points on the chord between the nodes
-        o2.set_initial(xs, x1[:, k:k + 1] + np.outer(x1[:, k + 1] - x1[:, k], frac))
     solved: list[dict[str, Any]] = []
     best = None
-    for eps in ladder:
-        o2.solver("ipopt", _ipopt_opts(max_iter if best else FIRST_RUNG_FACTOR * max_iter))
+    for t1, x1, u1, goal in seeds:  # the first rung from each stage-1 optimum until one solves
+        o2.set_value(pg2, goal)
+        phi_goal = goal
+        o2.set_initial(t2, t1)
+        o2.set_initial(x2, x1)
+        o2.set_initial(u2, u1)
+        for k, xs in enumerate(st2):  # the stage points on the chord between the nodes
+            o2.set_initial(xs, x1[:, k:k + 1] + np.outer(x1[:, k + 1] - x1[:, k], frac))
+        o2.solver("ipopt", _ipopt_opts(FIRST_RUNG_FACTOR * max_iter))
+        o2.set_value(pp2, with_eps(ladder[0]))
+        try:
+            sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(ladder[0])})")
+        except OptimalControlError as exc:
+            solved.append({"eps_v": ladder[0], "status": exc.status, **_fail_stats(exc)})
+            wall += float(exc.stats.get("wall_s", 0.0))
+            continue
+        best = (ladder[0], sol2, stats, w)
+        break
+    if best is None:
+        raise OptimalControlError(
+            f"{what}: stage 2 at eps_v = {fmt(ladder[0])} solved from no stage-1 optimum "
+            f"({', '.join(str(s['status']) for s in solved)})",
+            status=str(solved[-1]["status"]), stats={"attempts": attempts + solved})
+    rungs: list[tuple[float, Any, dict[str, Any], dict[str, Any]]] = []
+
+    def keep(eps: float, sol2: Any, stats: dict[str, Any], w: float) -> None:
+        entry = {"eps_v": eps, "status": str(stats["return_status"]),
+                 "t_opt_s": float(sol2.value(t2)), "iterations": int(stats["iter_count"]),
+                 "wall_s": w}
+        solved.append(entry)
+        rungs.append((eps, sol2, stats, entry))
+
+    keep(*best)
+    wall += best[3]
+    iters += int(best[2]["iter_count"])
+    # the later rungs; a failed rung is bisected (geometric mean with the last solved
+    # eps_v, at most MAX_BISECT times in all) before the continuation gives up
+    todo = list(ladder[1:])
+    bisected = 0
+    while todo:
+        eps = todo[0]
+        o2.solver("ipopt", _ipopt_opts(max_iter, wall_s=RUNG_WALL_S, warm=WARM_DUALS))
+        o2.set_initial(best[1].value_variables())
+        if WARM_DUALS:
+            o2.set_initial(o2.lam_g, best[1].value(o2.lam_g))
         o2.set_value(pp2, with_eps(eps))
         try:
             sol2, stats, w = _solve(o2, f"{what} (eps_v = {fmt(eps)})")
         except OptimalControlError as exc:
-            solved.append({"eps_v": eps, "status": exc.status})
-            if best is None:
-                raise
-            break
+            solved.append({"eps_v": eps, "status": exc.status, **_fail_stats(exc)})
+            wall += float(exc.stats.get("wall_s", 0.0))
+            if bisected >= MAX_BISECT:
+                break
+            bisected += 1
+            todo.insert(0, math.sqrt(best[0] * eps))
+            continue
+        todo.pop(0)
+        best = (eps, sol2, stats, w)
         wall += w
         iters += int(stats["iter_count"])
-        o2.set_initial(sol2.value_variables())
-        solved.append({"eps_v": eps, "status": str(stats["return_status"]),
-                       "t_opt_s": float(sol2.value(t2)), "iterations": int(stats["iter_count"])})
-        best = (eps, sol2, stats)
-    assert best is not None
-    eps_solved, sol, stats = best
-    t_opt = float(sol.value(t2))
-    x = np.asarray(sol.value(x2)).T
-    u = np.asarray(sol.value(u2)).T.reshape(n, nu)
-    t = np.linspace(0.0, t_opt, n + 1)
+        keep(*best)
+    # the result: the solved rung of smallest eps_v whose per-interval CVODES replay lands
+    # within REPLAY_POS_M / REPLAY_PHI_RAD of every next node (smaller eps_v, stiffer
+    # crossings of zero ground speed, larger defects); if none does, the smallest eps_v
+    # solved, and replay_within_tolerance says so
+    chosen = None
+    for eps, sol2, stats, entry in reversed(rungs):
+        tr = float(sol2.value(t2))
+        xr = np.asarray(sol2.value(x2)).T
+        ur = np.asarray(sol2.value(u2)).T.reshape(n, nu)
+        tt = np.linspace(0.0, tr, n + 1)
+        per = _interval_defects(f, with_eps(eps), tt, xr, ur)
+        entry["replay_pose_defect_m"] = float(np.max(np.hypot(per[:, 0], per[:, 1])))
+        entry["replay_heading_defect_rad"] = float(np.max(per[:, 2]))
+        ok = (entry["replay_pose_defect_m"] <= REPLAY_POS_M
+              and entry["replay_heading_defect_rad"] <= REPLAY_PHI_RAD)
+        if chosen is None or ok:
+            chosen = (eps, stats, tr, xr, ur, tt, ok)
+        if ok:
+            break
+    assert chosen is not None
+    eps_solved, stats, t_opt, x, u, t, replay_ok = chosen
     pe = with_eps(eps_solved)
     # mesh refinement: an interval whose replay misses its next node by more than
     # REFINE_TOL in any state (a wheel's ground speed crossing zero inside it, where the
@@ -449,7 +586,8 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         if not bad:
             break
         subs = [s * REFINE_FACTOR if k in bad else s for k, s in enumerate(subs)]
-        o3, t3, x3, u3, st3, pp3 = _parking_nlp(f, tau, x0, n, subs, bounds, len(p))
+        o3, t3, x3, u3, st3, pp3, pg3 = _parking_nlp(f, tau, x0, n, subs, bounds, len(p))
+        o3.set_value(pg3, phi_goal)
         o3.set_initial(t3, t_opt)
         o3.set_initial(x3, x.T)
         o3.set_initial(u3, u.T)
@@ -472,7 +610,11 @@ def parking(start: Start | None = None, setup: Setup | None = None,
         t = np.linspace(0.0, t_opt, n + 1)
         refinements.append({"intervals": bad, "status": str(st["return_status"]),
                             "t_opt_s": t_opt, "iterations": int(st["iter_count"])})
-    defects = _replay(f, pe, t, x, u)
+    per = _interval_defects(f, pe, t, x, u)
+    defects = np.max(per, axis=0)
+    if refinements:  # the tolerance check of the result as refined
+        replay_ok = bool(np.max(np.hypot(per[:, 0], per[:, 1])) <= REPLAY_POS_M
+                         and np.max(per[:, 2]) <= REPLAY_PHI_RAD)
     end = _replay_open_loop(f, pe, t, x[0], u)
     torques = np.array([np.asarray(tau(x[k], u[k], pe)).ravel() for k in range(n)])
     labels = (*info.input("x").labels, *info.input("u").labels)
@@ -486,13 +628,16 @@ def parking(start: Start | None = None, setup: Setup | None = None,
                       "refinements": refinements, "eps_v_plant": eps_plant,
                       "eps_v_solved": eps_solved,
                       "plant_eps_v_reached": eps_solved == eps_plant,
-                      "continuation": solved,
+                      "replay_within_tolerance": replay_ok,
+                      "replay_tolerance": {"position_m": REPLAY_POS_M,
+                                           "heading_rad": REPLAY_PHI_RAD},
+                      "continuation": solved, "stage1_attempts": attempts,
                       "replay_defect_per_state": dict(zip(labels, defects.tolist(),
                                                           strict=True)),
                       "open_loop_replay": {
                           "eps_v": eps_solved,
                           "final_position_error_m": float(math.hypot(end[0], end[1])),
-                          "final_heading_error_rad": float(abs(end[2])),
+                          "final_heading_error_rad": _wrapped_abs(end[2]),
                           "defect_position_m": float(math.hypot(end[0] - x[-1, 0],
                                                                 end[1] - x[-1, 1])),
                           "defect_heading_rad": float(abs(end[2] - x[-1, 2])),
@@ -500,16 +645,22 @@ def parking(start: Start | None = None, setup: Setup | None = None,
                       "open_loop_replay_plant_eps": _pose_miss(
                           _replay_open_loop(f, p, t, x[0], u), x[-1]),
                       "final_position_error_m": float(math.hypot(x[-1, 0], x[-1, 1])),
-                      "final_heading_error_rad": float(abs(x[-1, 2])),
+                      "final_heading_error_rad": _wrapped_abs(x[-1, 2]),
+                      "heading_goal_rad": phi_goal,
                       "tolerance": {"position_m": SETTLE_POS_M,
                                     "heading_rad": SETTLE_PHI_RAD,
                                     "at_rest": True}})
 
 
+def _wrapped_abs(phi: float) -> float:
+    """``|phi|`` wrapped to ``[0, pi]`` (the settle box's heading error)."""
+    return float(abs(math.atan2(math.sin(phi), math.cos(phi))))
+
+
 def _pose_miss(end: NDArray[np.float64], node: NDArray[np.float64]) -> dict[str, float]:
     """Final pose error of a replay, absolute and against the optimum's last node."""
     return {"final_position_error_m": float(math.hypot(end[0], end[1])),
-            "final_heading_error_rad": float(abs(end[2])),
+            "final_heading_error_rad": _wrapped_abs(end[2]),
             "defect_position_m": float(math.hypot(end[0] - node[0], end[1] - node[1])),
             "defect_heading_rad": float(abs(end[2] - node[2]))}
 
@@ -524,10 +675,37 @@ def _replay_open_loop(f: Any, p: NDArray[np.float64], t: NDArray[np.float64],
     return z
 
 
+def _kinematic_guesses(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: float,
+                       t_guess: float | None
+                       ) -> dict[tuple[str, float],
+                                 tuple[NDArray[np.float64], NDArray[np.float64], float]]:
+    """The pure-rolling guesses of :func:`_kinematic_guess`, forwards and backwards, to
+    each final heading of :func:`heading_goals`: ``{(name, phi_goal): guess}``."""
+    return {(name, goal): _kinematic_guess(x0, n, rb, v_max, t_guess, reverse=rev,
+                                           phi_goal=goal)
+            for goal in heading_goals(float(x0[2]))
+            for name, rev in (("forward", False), ("reverse", True))}
+
+
+def heading_goals(phi0: float) -> tuple[float, ...]:
+    """The final headings the parking problem is solved to: 0 and the multiple of
+    ``2 pi`` on the start's side (``2 pi sign(phi0)``; the settle box wraps the heading,
+    and a robot at ``phi0 = 3`` may park faster at ``2 pi`` than at 0). Farther windings
+    need a net turn of more than ``2 pi - |phi0|`` beyond these two and are not tried."""
+    if phi0 == 0.0:
+        return (0.0,)
+    return (0.0, math.copysign(2.0 * math.pi, phi0))
+
+
 def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: float,
-                     t_guess: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                                     float]:
+                     t_guess: float | None, reverse: bool = False,
+                     phi_goal: float | None = None
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """A pure-rolling path at 60 % of the bound: turn to the goal, drive, turn to 0.
+
+    ``reverse``: turn the back to the goal and drive backwards. ``phi_goal``: the last
+    turn ends at exactly this heading (default: the nearest multiple of ``2 pi``, which
+    the wrapped turns reach).
 
     Returns node states ``(8, n+1)`` (the design state and the wheel speeds), wheel
     accelerations ``(2, n)`` and ``T``: consistent with the kinematics (Eq. 9), so the
@@ -537,9 +715,13 @@ def _kinematic_guess(x0: NDArray[np.float64], n: int, rb: RobotParams, v_max: fl
     w = v / rb.b
     dist = math.hypot(x0[0], x0[1])
     head = math.atan2(-x0[1], -x0[0])
+    if reverse:
+        head, v = head + math.pi, -v
     turn1 = math.atan2(math.sin(head - x0[2]), math.cos(head - x0[2]))
     turn2 = math.atan2(math.sin(-head), math.cos(-head))
-    segs = [(abs(turn1) / w, 0.0, math.copysign(w, turn1)), (dist / v, v, 0.0),
+    if phi_goal is not None:
+        turn2 = phi_goal - (x0[2] + turn1)
+    segs = [(abs(turn1) / w, 0.0, math.copysign(w, turn1)), (dist / abs(v), v, 0.0),
             (abs(turn2) / w, 0.0, math.copysign(w, turn2))]
     total = sum(s[0] for s in segs)
     big_t = t_guess if t_guess is not None else max(total, 0.1)
@@ -875,6 +1057,8 @@ def run(args: argparse.Namespace) -> int:
     with atomic_output_dir(out) as tmp:
         (Path(tmp) / "optimal.json").write_text(dumps_json(res.to_json()))
     print(f"optimal parking time {res.t_opt_s:.4f} s ({res.status}, {res.iterations} "
-          f"iterations, {res.solve_time_s:.2f} s); optimal.json written to {out}")
+          f"iterations, {res.solve_time_s:.2f} s; eps_v = {fmt(res.extra['eps_v_solved'])}, "
+          f"replay within tolerance: {res.extra['replay_within_tolerance']}); "
+          f"optimal.json written to {out}")
     return 0
 
