@@ -30,7 +30,7 @@ def test_turn_entry_reaches_the_tightest_circle_within_the_bounds() -> None:
     assert np.max(np.abs(entry["torques_N_m"])) <= b["tau_max"] + 1e-6
     x = entry["trajectory"]["x"]
     assert max(np.max(np.abs(x["th1_dot"])), np.max(np.abs(x["th2_dot"]))) <= b["w_max"] + 1e-6
-    assert x["v1"][0] == pytest.approx(2.0) and x["eta_dot"][0] == 0.0  # straight at 2 m/s
+    assert x["v1"][0] == pytest.approx(2.0) and abs(x["eta_dot"][0]) < 1e-9  # straight, 2 m/s
 
 
 def test_turn_entry_refuses_bad_input(tmp_path: Path) -> None:
