@@ -133,6 +133,7 @@ class EstimatorTuning:
     nis_bound: float = 1e6
     p0_cov: tuple[tuple[float, ...], ...] | None = None
     prior_sample: int = 1
+    encoder_repeats: int = 0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -163,6 +164,9 @@ class EstimatorTuning:
             raise InvalidParameterError(f"estimator.mu0 = {self.mu0!r}: a friction must be > 0")
         if self.prior_sample not in (0, 1):
             raise InvalidParameterError(f"estimator.prior_sample = {self.prior_sample!r}: 0 or 1")
+        if self.encoder_repeats not in (0, 1):
+            raise InvalidParameterError(f"estimator.encoder_repeats = "
+                                        f"{self.encoder_repeats!r}: 0 or 1")
         if self.n_pred < 0 or float(self.n_pred) != int(self.n_pred):
             raise InvalidParameterError(f"estimator.n_pred = {self.n_pred!r}: an integer >= 0")
         if self.nis_bound <= 0:
@@ -290,6 +294,10 @@ def p_ekf(p_model: Mapping[str, float], mu_n: float, sensors: Any) -> NDArray[np
 #: (``estimation_step_state``): the cost of the Jacobian chain grows with the steps.
 RK4_COVARIANCE_MAX_STEPS = 4
 
+#: a repeated encoder count's variance factor (``encoder_repeats = 0``): it carries no
+#: information (gain ~1e-12 of a new reading's)
+ENCODER_REPEAT_INFLATION = 1e12
+
 
 def predict_tick(x: Any, P: Any, u: Any, q: Any, p: Any, ts: float, steps: int,
                  n_map: int = 0) -> tuple[Any, Any]:
@@ -306,9 +314,9 @@ def predict_tick(x: Any, P: Any, u: Any, q: Any, p: Any, ts: float, steps: int,
     imp, st = gen.load("estimation_predict_implicit"), gen.load("estimation_step_state")
     if n_map:
         imp, st = imp.map(n_map), st.map(n_map)
-    P = imp(x, P, u, q, p, ts)
     for _ in range(steps):
         x = st(x, u, p, ts / steps)
+    P = imp(x, P, u, q, p, ts)
     return x, P
 
 
@@ -365,7 +373,7 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     upd = {s: gen.load(f"estimation_update_{s}") for s in SENSORS}
     r = tn.r(world.sensors, ts)
     y = ca.SX.sym("y", 11)
-    ne = NX + NX * NX + 3 + len(SENSORS)
+    ne = NX + NX * NX + 3 + len(SENSORS) + 2
     xe, up = ca.SX.sym("xe", ne), ca.SX.sym("u_prev", 2)
     npe = pred.numel_in("p")
     pe = ca.SX.sym("p_est", npe + NX + 1)
@@ -373,15 +381,33 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     x, P = xe[:NX], xe[NX:NX + NX * NX]
     count = xe[NX + NX * NX]
     x, P = predict_tick(x, P, up, q, p, ts, steps)
-    qacc = xe[NX + NX * NX + 1:NX + NX * NX + 3] + ts * y[6:8]  # the encoder count [rad]
-    nis_prev = xe[NX + NX * NX + 3:]
+    q_last = xe[NX + NX * NX + 1:NX + NX * NX + 3]
+    qacc = q_last + ts * y[6:8]  # the encoder count [rad]
+    nis_prev = xe[NX + NX * NX + 3:NX + NX * NX + 3 + len(SENSORS)]
+    q_used = xe[NX + NX * NX + 3 + len(SENSORS):]  # the counts of the last encoder update
     meas = {"encoder": qacc, "gyro": y[8], "accel": y[9:11], "pose": y[0:3]}
+    r_tick = dict(r)
+    n_enc = ca.SX(2.0)
+    if not tn.encoder_repeats:
+        # a count equal to the last tick's is not a new reading: its quantisation error is
+        # the last reading's (constant while the wheel stays inside one count), so it is
+        # not used again (innovation 0, variance x ENCODER_REPEAT_INFLATION)
+        step = 2 * math.pi / float(world.sensors.encoder_cpr)
+        new = ca.fabs(qacc - q_used) > step / 2
+        q_used = ca.if_else(new, qacc, q_used)
+        h_enc = gen.load("estimation_h_encoder")(x, up, p)
+        meas["encoder"] = ca.if_else(new, qacc, h_enc)
+        r_tick["encoder"] = ca.if_else(new, r["encoder"], r["encoder"] * ENCODER_REPEAT_INFLATION)
+        n_enc = ca.sum1(new)
     nis = []
     for i, s in enumerate(SENSORS):
         if s not in tn.sensors:
             nis.append(nis_prev[i] * 0)
             continue
-        xu, Pu, _e, ni = upd[s](x, P, meas[s], r[s], up, p)
+        xu, Pu, _e, ni = upd[s](x, P, meas[s], r_tick[s], up, p)
+        if s == "encoder" and not tn.encoder_repeats:
+            # NIS per used reading, scaled to the 2 dof of the test; held if none was new
+            ni = ca.if_else(n_enc > 0.5, ni * 2 / ca.fmax(n_enc, 1), nis_prev[i])
         if s == "pose":
             take = count < 0.5
             x, P = ca.if_else(take, xu, x), ca.if_else(take, Pu, P)
@@ -391,7 +417,7 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
         nis.append(ni)
     count_next = ca.if_else(count + 1 >= nm - 0.5, 0, count + 1)
     fn = ca.Function("estimator", [y, xe, up, pe],
-                     [x[:8], ca.vertcat(x, P, count_next, qacc, *nis)],
+                     [x[:8], ca.vertcat(x, P, count_next, qacc, *nis, q_used)],
                      ["y", "xe", "u_prev", "p_est"], ["xhat", "xe_next"])
     pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(world.sensors, ts, p_model),
                          [float(n_mocap)]])
@@ -409,12 +435,15 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     enc = gen.load("robot_encoder")
     th_prev = xs[8:10] - xs[6:8] * ts
     q_prev = np.asarray(enc(th_prev, [0.0, 0.0], [world.sensors.encoder_cpr, ts])[0]).ravel()
-    state0 = np.concatenate([x0, P0, [0.0], q_prev, np.zeros(len(SENSORS))])
+    # no count used yet: one a full revolution away from the register, so the first is new
+    state0 = np.concatenate([x0, P0, [0.0], q_prev, np.zeros(len(SENSORS)),
+                             q_prev - 2 * math.pi])
     labels = (*(f"ekf_{s}" for s in STATE_LABELS),
               *(f"ekf_P_{i}_{j}" for j in range(NX) for i in range(NX)), "ekf_count",
-              "ekf_q1", "ekf_q2", *(f"ekf_nis_{s}" for s in SENSORS))
+              "ekf_q1", "ekf_q2", *(f"ekf_nis_{s}" for s in SENSORS), "ekf_q1_used",
+              "ekf_q2_used")
     pu = [f"{a}*{b}" for b in STATE_UNITS for a in STATE_UNITS]
-    units = (*STATE_UNITS, *pu, "1", "rad", "rad", *("1",) * len(SENSORS))
+    units = (*STATE_UNITS, *pu, "1", "rad", "rad", *("1",) * len(SENSORS), "rad", "rad")
     sources = {"x0, y0, phi, eta_dot, v1, v2, th1_dot, th2_dot":
                f"EKF (emitted estimation_predict / estimation_update_*) on "
                f"{' + '.join(tn.sensors)}; the law reads only the estimate"}
