@@ -196,7 +196,9 @@ def build_predict_implicit(funcs: dict[str, Any]) -> ca.Function:
     ``A = d f / d x`` at ``x`` (``ca.jacobian`` of the emitted process model),
     ``M = (I - dt A)^-1`` (L-stable: a slip mode far faster than ``1/dt`` maps to its
     quasi-steady response ``-A^-1 b`` instead of blowing up), ``P+ = M P M' + diag(q) dt``,
-    symmetrised.
+    symmetrised. ``M`` is the Jacobian of the backward-Euler map ``x+ = x + dt f(x+)`` when
+    ``x`` is the END of the step, which is where the runtime evaluates it
+    (``slipwmr.estimation.predict_tick``).
     """
     f = funcs["estimation_process"]
     x, P, u = ca.SX.sym("x", NX), ca.SX.sym("P", NX * NX), ca.SX.sym("tau", 2)

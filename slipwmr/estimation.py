@@ -316,6 +316,9 @@ def predict_tick(x: Any, P: Any, u: Any, q: Any, p: Any, ts: float, steps: int,
         imp, st = imp.map(n_map), st.map(n_map)
     for _ in range(steps):
         x = st(x, u, p, ts / steps)
+    # the backward-Euler map x+ = x + ts f(x+) has the Jacobian (I - ts A(x+))^-1: A at the
+    # END of the tick (at the start of a torque step from rest the slip is still 0, dF/dmu
+    # = 0 there, and mu's uncertainty would never reach the slip it causes)
     P = imp(x, P, u, q, p, ts)
     return x, P
 
