@@ -77,3 +77,55 @@ def test_regulation_on_the_estimate_parks_from_the_sec41_start_and_grid_starts()
             continue
         ok += m["final_position_error_m"] <= 0.03 and m["final_heading_error_rad"] <= 0.03
     assert ok >= 9  # the bar: >= 90 % of the grid
+
+
+def _regulation_filter_setup(tn: E.EstimatorTuning) -> tuple[object, dict, object]:
+    from dataclasses import replace
+
+    from slipwmr.world import run as W
+
+    cfg = W.RobotRegulation().resolved()
+    return cfg.world, replace(cfg.tyre, mu=tn.mu0).p_full(cfg.robot), cfg
+
+
+def test_a_torque_step_from_rest_carries_the_friction_uncertainty_into_the_slip() -> None:
+    """The implicit transition is linearised at the END of the tick: at its start (rest)
+    the slip and so dF/dmu are 0, and mu's uncertainty would not reach the slip it causes
+    (measured: regulation ANEES 162 -> 7.9 over 10 runs, README)."""
+    from slipwmr import generated as gen
+
+    tn = E.EstimatorTuning()
+    w, p_model, _ = _regulation_filter_setup(tn)
+    p, q = E.p_ekf(p_model, tn.mu0, w.sensors), tn.q(w.sensors, 1e-3, p_model)
+    x = np.array([0.0] * 10 + [tn.mu0, 0.0])
+    P0 = E.settled_prior(tn, w.sensors, x, p, 1e-3)
+    tau = np.array([-0.5, -0.5])
+    _, Pp = E.predict_tick(x, P0, tau, q, p, 1e-3, 56)
+    P = np.asarray(Pp).reshape(E.NX, E.NX, order="F")
+    corr = P[6, E.I_MU] / np.sqrt(P[6, 6] * P[E.I_MU, E.I_MU])
+    assert abs(corr) > 0.1  # measured 0.18
+    start = np.asarray(gen.load("estimation_predict_implicit")(x, P0, tau, q, p, 1e-3))
+    assert start.reshape(E.NX, E.NX, order="F")[6, E.I_MU] == 0.0  # the old linearisation
+
+
+def test_a_repeated_encoder_count_is_not_a_new_reading() -> None:
+    """Parked, the count stands still and its quantisation error with it: using each tick's
+    count as a new white reading shrinks the angle variance below one reading's (the filter
+    then learnt a wrong, confident mu: 0.0003 +- 0.0014 for a plant at 0.3, README)."""
+    from dataclasses import replace
+
+    i_th = E.NX + 8 * E.NX + 8  # P[th1, th1] in the block's state
+    i_nis = E.NX + E.NX * E.NX + 3  # the encoder NIS
+    var = {}
+    for rep in (0, 1):
+        tn = replace(E.EstimatorTuning(), encoder_repeats=rep, prior_sample=0)
+        w, p_model, _ = _regulation_filter_setup(tn)
+        blk = E.ekf_block(w, p_model, tn.mu0, 10, np.zeros(10), 56, tn)
+        xe, out = blk.state0.copy(), []
+        for _ in range(20):  # at rest: the encoder speed 0, the count unchanged
+            xe = np.asarray(blk.fn(np.zeros(11), xe, [0.0, 0.0], blk.params)[1]).ravel()
+            out.append(xe[i_th])
+        var[rep] = np.array(out)
+        assert np.isfinite(xe[i_nis]) and xe[i_nis] >= 0.0
+    assert np.all(var[0] >= 0.99 * var[0][0])  # the first count is used, the repeats not
+    assert var[1][-1] < 0.2 * var[1][0]  # each repeat counted as new: overconfident
