@@ -4,15 +4,17 @@ The filter step is emitted (``estimation_predict``, ``estimation_update_<sensor>
 derive/estimation.py by ``ca.jacobian`` of the derived models); this module only wires it
 into a :class:`slipwmr.world.blocks.Block` whose discrete state (in the loop's ``xd``) is
 ``[xhat (12), P (144, column-major), mocap tick counter, encoder count (2), NIS per sensor
-(4)]``, so one
-compiled call per horizon stays true. Each tick (the servo period ``Ts``):
+(4), the counts of the last encoder update (2)]``, so one compiled call per horizon stays
+true. Each tick (the servo period ``Ts``):
 
 1. predict from the previous tick with the torques applied during it (``n_pred`` RK4
-   steps of ``Ts / n_pred``: the tyre is stiff at low speed);
+   steps of ``Ts / n_pred``: the tyre is stiff at low speed; beyond 4 steps the covariance
+   by the backward-Euler transition linearised at the end of the tick);
 2. update with the encoders' counts (wheel angles; the estimator re-accumulates the count
    from the sensors' differenced speed, ``q_k = q_{k-1} + Ts w_hat_k``, exactly what the
-   encoder register holds), the gyro, optionally the accelerometer, and the pose source on
-   the ticks where a new frame arrives.
+   encoder register holds; a count equal to the last one used is not used again), the gyro,
+   optionally the accelerometer, and the pose source on the ticks where a new frame
+   arrives.
 
 The controller is fed ``xhat[:8]`` (X_FULL order, the pass-through estimator's layout).
 
@@ -63,9 +65,12 @@ class EstimatorTuning:
     ``q_wheel = (torque_noise / J)^2 Ts``, body-speed density ``q_vel = (r torque_noise /
     J)^2 Ts`` (``eta_dot, v1, v2``); ``q_pose = q_angle = 0`` (kinematic integrals).
     ``torque_noise = 5e-4 N m`` (6e-5 of ``tau_max``) is the one number not derived from
-    a sensor: measured, 1e-5 (a numerical floor) lets one linearisation error at a torque
-    step make the filter overconfident for seconds (NEES 1e2 - 1e5 from a prior drawn from
-    ``P0``); 1e-3 leaves turning underconfident (ANEES 8.6, 50 runs); see the README.
+    a sensor. With the covariance linearised at the end of each tick (``predict_tick``) the
+    filter is underconfident in both scenarios at this value (50-run ANEES: turning 7.2,
+    regulation 6.4, band [10.7, 13.4]); lower values down to a numerical floor leave its
+    steady state underconfident and make the transient while mu is learnt overconfident, and
+    no value of ``torque_noise`` and ``q_mu`` scanned puts both scenarios inside the band
+    (README, "Why the NEES is now below the band").
 
     Attributes:
         sensors: sensors the filter uses (of ``encoder, gyro, accel, pose``).
@@ -76,10 +81,11 @@ class EstimatorTuning:
             derived from ``torque_noise`` (above).
         q_wheel: wheel-speed process noise density [(rad/s)^2/s]; NaN: derived (above).
         q_angle: wheel-angle density [rad^2/s] (NaN: ``step^2 / 12 / Ts``, one quantisation
-            variance per tick, for a count that stands still: measured unnecessary).
+            variance per tick, for a count that stands still; measured: it throws away the
+            speed information of a moving wheel, regulation ANEES 4.6 on 10 runs, encoder NIS
+            1.06 of 2: the repeated count is handled by ``encoder_repeats`` instead).
         q_mu: friction random-walk density [1/s]: the surface may change by ``sqrt(q_mu T)``
-            over ``T`` seconds (1e-4: 0.045 over 20 s); the plant's mu is constant, and this
-            is what lets mu's sigma recover after a linearisation error collapsed it.
+            over ``T`` seconds (1e-4: 0.045 over 20 s); the plant's mu is constant.
         q_bias: gyro-bias random-walk density [(rad/s)^2/s].
         r_encoder: count (angle) variance [rad^2]; NaN: ``step^2 / 12``.
         r_gyro: gyro variance; NaN: ``gyro_noise^2``.
@@ -107,6 +113,13 @@ class EstimatorTuning:
             Beyond :data:`RK4_COVARIANCE_MAX_STEPS` the covariance takes the implicit
             transition once per tick.
         nis_bound: an innovation whose NIS exceeds this stops the run (divergence).
+        encoder_repeats: 0 (default): a count equal to the last count the filter used is not
+            a new reading and is not used again (the count's quantisation error is constant
+            while the wheel stays inside one count, so n equal readings carry about one
+            reading's information; used as n white readings, a parked wheel's angle variance
+            shrank as 1/n and mu collapsed to 0.0003 +- 0.0014 for a plant at 0.3); its NIS
+            is per used reading, scaled to 2 dof, and held when neither count is new.
+            1: every tick's count is a new white reading.
     """
 
     sensors: tuple[str, ...] = ("encoder", "gyro", "pose")
