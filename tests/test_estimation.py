@@ -71,12 +71,11 @@ def test_regulation_on_the_estimate_parks_from_the_sec41_start_and_grid_starts()
     assert any("EKF" in v for v in m["sources"].values())
     ok = 0
     for st in grid_starts_robot()[:10]:  # the first 10 of the 100 (all 100: README)
-        try:
-            m = E.simulate_regulation("corrected", st)[0].metrics
-        except E.EstimatorDivergedError:  # measured: 8 of the 100 starts (README)
-            continue
+        # no EstimatorDivergedError any more (start 4 stopped with one before the
+        # end-of-tick linearisation): a divergence fails the test
+        m = E.simulate_regulation("corrected", st)[0].metrics
         ok += m["final_position_error_m"] <= 0.03 and m["final_heading_error_rad"] <= 0.03
-    assert ok >= 9  # the bar: >= 90 % of the grid
+    assert ok == 10  # measured 10 of 10 (bar: >= 90 % of the grid)
 
 
 def _regulation_filter_setup(tn: E.EstimatorTuning) -> tuple[object, dict, object]:
