@@ -4,15 +4,17 @@ The filter step is emitted (``estimation_predict``, ``estimation_update_<sensor>
 derive/estimation.py by ``ca.jacobian`` of the derived models); this module only wires it
 into a :class:`slipwmr.world.blocks.Block` whose discrete state (in the loop's ``xd``) is
 ``[xhat (12), P (144, column-major), mocap tick counter, encoder count (2), NIS per sensor
-(4)]``, so one
-compiled call per horizon stays true. Each tick (the servo period ``Ts``):
+(4), the counts of the last encoder update (2)]``, so one compiled call per horizon stays
+true. Each tick (the servo period ``Ts``):
 
 1. predict from the previous tick with the torques applied during it (``n_pred`` RK4
-   steps of ``Ts / n_pred``: the tyre is stiff at low speed);
+   steps of ``Ts / n_pred``: the tyre is stiff at low speed; beyond 4 steps the covariance
+   by the backward-Euler transition linearised at the end of the tick);
 2. update with the encoders' counts (wheel angles; the estimator re-accumulates the count
    from the sensors' differenced speed, ``q_k = q_{k-1} + Ts w_hat_k``, exactly what the
-   encoder register holds), the gyro, optionally the accelerometer, and the pose source on
-   the ticks where a new frame arrives.
+   encoder register holds; a count equal to the last one used is not used again), the gyro,
+   optionally the accelerometer, and the pose source on the ticks where a new frame
+   arrives.
 
 The controller is fed ``xhat[:8]`` (X_FULL order, the pass-through estimator's layout).
 
@@ -63,9 +65,12 @@ class EstimatorTuning:
     ``q_wheel = (torque_noise / J)^2 Ts``, body-speed density ``q_vel = (r torque_noise /
     J)^2 Ts`` (``eta_dot, v1, v2``); ``q_pose = q_angle = 0`` (kinematic integrals).
     ``torque_noise = 5e-4 N m`` (6e-5 of ``tau_max``) is the one number not derived from
-    a sensor: measured, 1e-5 (a numerical floor) lets one linearisation error at a torque
-    step make the filter overconfident for seconds (NEES 1e2 - 1e5 from a prior drawn from
-    ``P0``); 1e-3 leaves turning underconfident (ANEES 8.6, 50 runs); see the README.
+    a sensor. With the covariance linearised at the end of each tick (``predict_tick``) the
+    filter is underconfident in both scenarios at this value (50-run ANEES: turning 7.2,
+    regulation 6.4, band [10.7, 13.4]); lower values down to a numerical floor leave its
+    steady state underconfident and make the transient while mu is learnt overconfident, and
+    no value of ``torque_noise`` and ``q_mu`` scanned puts both scenarios inside the band
+    (README, "Why the NEES is now below the band").
 
     Attributes:
         sensors: sensors the filter uses (of ``encoder, gyro, accel, pose``).
@@ -76,10 +81,11 @@ class EstimatorTuning:
             derived from ``torque_noise`` (above).
         q_wheel: wheel-speed process noise density [(rad/s)^2/s]; NaN: derived (above).
         q_angle: wheel-angle density [rad^2/s] (NaN: ``step^2 / 12 / Ts``, one quantisation
-            variance per tick, for a count that stands still: measured unnecessary).
+            variance per tick, for a count that stands still; measured: it throws away the
+            speed information of a moving wheel, regulation ANEES 4.6 on 10 runs, encoder NIS
+            1.06 of 2: the repeated count is handled by ``encoder_repeats`` instead).
         q_mu: friction random-walk density [1/s]: the surface may change by ``sqrt(q_mu T)``
-            over ``T`` seconds (1e-4: 0.045 over 20 s); the plant's mu is constant, and this
-            is what lets mu's sigma recover after a linearisation error collapsed it.
+            over ``T`` seconds (1e-4: 0.045 over 20 s); the plant's mu is constant.
         q_bias: gyro-bias random-walk density [(rad/s)^2/s].
         r_encoder: count (angle) variance [rad^2]; NaN: ``step^2 / 12``.
         r_gyro: gyro variance; NaN: ``gyro_noise^2``.
@@ -107,6 +113,13 @@ class EstimatorTuning:
             Beyond :data:`RK4_COVARIANCE_MAX_STEPS` the covariance takes the implicit
             transition once per tick.
         nis_bound: an innovation whose NIS exceeds this stops the run (divergence).
+        encoder_repeats: 0 (default): a count equal to the last count the filter used is not
+            a new reading and is not used again (the count's quantisation error is constant
+            while the wheel stays inside one count, so n equal readings carry about one
+            reading's information; used as n white readings, a parked wheel's angle variance
+            shrank as 1/n and mu collapsed to 0.0003 +- 0.0014 for a plant at 0.3); its NIS
+            is per used reading, scaled to 2 dof, and held when neither count is new.
+            1: every tick's count is a new white reading.
     """
 
     sensors: tuple[str, ...] = ("encoder", "gyro", "pose")
@@ -133,6 +146,7 @@ class EstimatorTuning:
     nis_bound: float = 1e6
     p0_cov: tuple[tuple[float, ...], ...] | None = None
     prior_sample: int = 1
+    encoder_repeats: int = 0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -163,6 +177,9 @@ class EstimatorTuning:
             raise InvalidParameterError(f"estimator.mu0 = {self.mu0!r}: a friction must be > 0")
         if self.prior_sample not in (0, 1):
             raise InvalidParameterError(f"estimator.prior_sample = {self.prior_sample!r}: 0 or 1")
+        if self.encoder_repeats not in (0, 1):
+            raise InvalidParameterError(f"estimator.encoder_repeats = "
+                                        f"{self.encoder_repeats!r}: 0 or 1")
         if self.n_pred < 0 or float(self.n_pred) != int(self.n_pred):
             raise InvalidParameterError(f"estimator.n_pred = {self.n_pred!r}: an integer >= 0")
         if self.nis_bound <= 0:
@@ -290,6 +307,10 @@ def p_ekf(p_model: Mapping[str, float], mu_n: float, sensors: Any) -> NDArray[np
 #: (``estimation_step_state``): the cost of the Jacobian chain grows with the steps.
 RK4_COVARIANCE_MAX_STEPS = 4
 
+#: a repeated encoder count's variance factor (``encoder_repeats = 0``): it carries no
+#: information (gain ~1e-12 of a new reading's)
+ENCODER_REPEAT_INFLATION = 1e12
+
 
 def predict_tick(x: Any, P: Any, u: Any, q: Any, p: Any, ts: float, steps: int,
                  n_map: int = 0) -> tuple[Any, Any]:
@@ -306,9 +327,12 @@ def predict_tick(x: Any, P: Any, u: Any, q: Any, p: Any, ts: float, steps: int,
     imp, st = gen.load("estimation_predict_implicit"), gen.load("estimation_step_state")
     if n_map:
         imp, st = imp.map(n_map), st.map(n_map)
-    P = imp(x, P, u, q, p, ts)
     for _ in range(steps):
         x = st(x, u, p, ts / steps)
+    # the backward-Euler map x+ = x + ts f(x+) has the Jacobian (I - ts A(x+))^-1: A at the
+    # END of the tick (at the start of a torque step from rest the slip is still 0, dF/dmu
+    # = 0 there, and mu's uncertainty would never reach the slip it causes)
+    P = imp(x, P, u, q, p, ts)
     return x, P
 
 
@@ -365,7 +389,7 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     upd = {s: gen.load(f"estimation_update_{s}") for s in SENSORS}
     r = tn.r(world.sensors, ts)
     y = ca.SX.sym("y", 11)
-    ne = NX + NX * NX + 3 + len(SENSORS)
+    ne = NX + NX * NX + 3 + len(SENSORS) + 2
     xe, up = ca.SX.sym("xe", ne), ca.SX.sym("u_prev", 2)
     npe = pred.numel_in("p")
     pe = ca.SX.sym("p_est", npe + NX + 1)
@@ -373,15 +397,33 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     x, P = xe[:NX], xe[NX:NX + NX * NX]
     count = xe[NX + NX * NX]
     x, P = predict_tick(x, P, up, q, p, ts, steps)
-    qacc = xe[NX + NX * NX + 1:NX + NX * NX + 3] + ts * y[6:8]  # the encoder count [rad]
-    nis_prev = xe[NX + NX * NX + 3:]
+    q_last = xe[NX + NX * NX + 1:NX + NX * NX + 3]
+    qacc = q_last + ts * y[6:8]  # the encoder count [rad]
+    nis_prev = xe[NX + NX * NX + 3:NX + NX * NX + 3 + len(SENSORS)]
+    q_used = xe[NX + NX * NX + 3 + len(SENSORS):]  # the counts of the last encoder update
     meas = {"encoder": qacc, "gyro": y[8], "accel": y[9:11], "pose": y[0:3]}
+    r_tick = dict(r)
+    n_enc = ca.SX(2.0)
+    if not tn.encoder_repeats:
+        # a count equal to the last tick's is not a new reading: its quantisation error is
+        # the last reading's (constant while the wheel stays inside one count), so it is
+        # not used again (innovation 0, variance x ENCODER_REPEAT_INFLATION)
+        step = 2 * math.pi / float(world.sensors.encoder_cpr)
+        new = ca.fabs(qacc - q_used) > step / 2
+        q_used = ca.if_else(new, qacc, q_used)
+        h_enc = gen.load("estimation_h_encoder")(x, up, p)
+        meas["encoder"] = ca.if_else(new, qacc, h_enc)
+        r_tick["encoder"] = ca.if_else(new, r["encoder"], r["encoder"] * ENCODER_REPEAT_INFLATION)
+        n_enc = ca.sum1(new)
     nis = []
     for i, s in enumerate(SENSORS):
         if s not in tn.sensors:
             nis.append(nis_prev[i] * 0)
             continue
-        xu, Pu, _e, ni = upd[s](x, P, meas[s], r[s], up, p)
+        xu, Pu, _e, ni = upd[s](x, P, meas[s], r_tick[s], up, p)
+        if s == "encoder" and not tn.encoder_repeats:
+            # NIS per used reading, scaled to the 2 dof of the test; held if none was new
+            ni = ca.if_else(n_enc > 0.5, ni * 2 / ca.fmax(n_enc, 1), nis_prev[i])
         if s == "pose":
             take = count < 0.5
             x, P = ca.if_else(take, xu, x), ca.if_else(take, Pu, P)
@@ -391,7 +433,7 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
         nis.append(ni)
     count_next = ca.if_else(count + 1 >= nm - 0.5, 0, count + 1)
     fn = ca.Function("estimator", [y, xe, up, pe],
-                     [x[:8], ca.vertcat(x, P, count_next, qacc, *nis)],
+                     [x[:8], ca.vertcat(x, P, count_next, qacc, *nis, q_used)],
                      ["y", "xe", "u_prev", "p_est"], ["xhat", "xe_next"])
     pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(world.sensors, ts, p_model),
                          [float(n_mocap)]])
@@ -409,12 +451,15 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     enc = gen.load("robot_encoder")
     th_prev = xs[8:10] - xs[6:8] * ts
     q_prev = np.asarray(enc(th_prev, [0.0, 0.0], [world.sensors.encoder_cpr, ts])[0]).ravel()
-    state0 = np.concatenate([x0, P0, [0.0], q_prev, np.zeros(len(SENSORS))])
+    # no count used yet: one a full revolution away from the register, so the first is new
+    state0 = np.concatenate([x0, P0, [0.0], q_prev, np.zeros(len(SENSORS)),
+                             q_prev - 2 * math.pi])
     labels = (*(f"ekf_{s}" for s in STATE_LABELS),
               *(f"ekf_P_{i}_{j}" for j in range(NX) for i in range(NX)), "ekf_count",
-              "ekf_q1", "ekf_q2", *(f"ekf_nis_{s}" for s in SENSORS))
+              "ekf_q1", "ekf_q2", *(f"ekf_nis_{s}" for s in SENSORS), "ekf_q1_used",
+              "ekf_q2_used")
     pu = [f"{a}*{b}" for b in STATE_UNITS for a in STATE_UNITS]
-    units = (*STATE_UNITS, *pu, "1", "rad", "rad", *("1",) * len(SENSORS))
+    units = (*STATE_UNITS, *pu, "1", "rad", "rad", *("1",) * len(SENSORS), "rad", "rad")
     sources = {"x0, y0, phi, eta_dot, v1, v2, th1_dot, th2_dot":
                f"EKF (emitted estimation_predict / estimation_update_*) on "
                f"{' + '.join(tn.sensors)}; the law reads only the estimate"}
