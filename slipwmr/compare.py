@@ -563,12 +563,14 @@ def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
 
 
 def figure(doc: Mapping[str, Any], path: Path, ratio_key: str = "median_settle_over_optimal",
-           ratio_label: str = "median settle time / optimal time") -> Path:
+           ratio_label: str = "median settle time / optimal time",
+           ratio_scale: str = "symlog") -> Path:
     """Per world and regime: success rate and median settle / optimum of each contender,
     and the map of where the slip-aware law beats the baseline (green) or not (red).
 
-    ``ratio_key``, ``ratio_label``: the summary's figure of merit over the optimum (the
-    turning comparison draws its radius / optimum with the same function)."""
+    ``ratio_key``, ``ratio_label``, ``ratio_scale``: the summary's figure of merit over the
+    optimum and its axis (the turning comparison draws its radius / optimum, 1.3-2.8, on a
+    linear axis with the same function)."""
     from slipwmr.plotting import pyplot
 
     plt = pyplot()
@@ -586,7 +588,10 @@ def figure(doc: Mapping[str, Any], path: Path, ratio_key: str = "median_settle_o
     for a, lab in zip(ax[:2], ("test success rate", ratio_label), strict=True):
         a.set_xticks(np.arange(len(cells)) + 0.4 - width / 2, labels)
         a.set_ylabel(lab)
-    ax[1].set_yscale("symlog", linthresh=1.0)
+    if ratio_scale == "symlog":  # settle / optimum spans 3-150
+        ax[1].set_yscale("symlog", linthresh=1.0)
+    else:
+        ax[1].set_yscale(ratio_scale)
     ax[0].legend(fontsize=8)
     # the map: one cell per (world, regime) x slip-aware law
     aware = [n for n in laws if any(doc["worlds"][w]["contenders"].get(n, {}).get("slip_aware")
@@ -695,7 +700,7 @@ def report_section(doc: Mapping[str, Any], fig_path: Path | None = None
         if fig_path is not None:
             tp = fig_path.with_name(fig_path.stem + "_turning" + fig_path.suffix)
             figs.append(str(figure(turning, tp, "median_radius_over_optimal",
-                                   "median radius / optimum")))
+                                   "median radius / optimum", "linear")))
             lines.append(f"\n![turning comparison]({tp.name})")
     return "\n".join(lines) + "\n", figs
 

@@ -625,7 +625,7 @@ def comparison_claims(doc: Metrics) -> list[Claim]:
                   "baseline's and median settle time <= 0.9 x the baseline's",
             section="beyond the paper (issue 16)",
             result=f"success {sr[r['law']]:.0%} vs {sr[BASELINE]:.0%}; median settle "
-                   f"{_fmt(ms[r['law']], ' s')} vs {_fmt(ms[BASELINE], ' s')} "
+                   f"{_fmt(ms[r['law']], 's')} vs {_fmt(ms[BASELINE], 's')} "
                    f"({doc.get('mode', '?')} comparison)",
             verdict=HOLDS if r["worth_it"] else FAILS,
             evidence="comparison/comparison.json (tasks, split, gains, per-task metrics)",
