@@ -194,7 +194,6 @@ def _law_rows(law: str) -> Callable[[Sequence[TurnTask], Mapping[str, float], fl
                 cfg = W.RobotTurning(sim=sim)
                 if law != BASELINE:  # the robot world's rule, two gains replaced
                     cfg = replace(cfg, gains=replace(cfg.turning_gains(tyre, robot), **gains))
-                kw.pop("gains", None)
                 run_ = W.simulate_turn(task.mu, task.speed, world="robot", controller=law,
                                        robot_cfg=cfg, **kw)
             rows.append(row_of(run_, task, task_opt(task)))
