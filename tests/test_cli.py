@@ -177,9 +177,18 @@ def test_disk_full_is_not_bad_input(tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["t"]
 
 
+def default_sigint() -> None:
+    """``preexec_fn``: the child gets SIGINT's default disposition. A test run started in
+    the background (``make test &``) has SIGINT ignored, the child inherits that, Python
+    then installs no KeyboardInterrupt handler and Ctrl-C does nothing (measured: exit 0
+    instead of 130 in a backgrounded CI rehearsal)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _spawn(argv: list[str]) -> subprocess.Popen[str]:
     return subprocess.Popen([sys.executable, "-m", "slipwmr.cli", *argv], text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=default_sigint)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

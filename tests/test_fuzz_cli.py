@@ -41,6 +41,7 @@ from slipwmr import cli
 from slipwmr.errors import InvalidParameterError
 from slipwmr.outputs import MARKER
 from slipwmr.params import load_config
+from tests.test_cli import default_sigint
 
 #: every key of every section, with its default (the cheap valid value)
 KEYS: dict[str, dict[str, Any]] = {
@@ -277,7 +278,8 @@ def _interrupt_once(tmp: Path, sig: int, delay: float) -> None:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     proc = subprocess.Popen([sys.executable, "-m", "slipwmr.cli", "turn", "--t-final", "3",
                              "--out", str(out)], env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=default_sigint)
     deadline = time.monotonic() + 60
     # wait until the run has begun (the temporary folder exists) or finished
     while proc.poll() is None and not any(p.name.startswith(".out.tmp-") for p in tmp.iterdir()):
