@@ -511,14 +511,8 @@ def build(p_model: NDArray[np.float64], ts: float, gains: NmpcGains | None = Non
     from slipwmr import generated as gen
 
     gains = gains or NmpcGains()
-    require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
-    require(math.isfinite(ts) and 1e-3 <= ts <= 1.0, "ts", ts, "must lie in [1 ms, 1 s]")
-    require(delay in (0, 1), "delay", delay, "must be 0 or 1")
-    require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
+    n = _check_build(solver, ts, delay, qpsol, gains.horizon_s)
     require(math.isfinite(w_max) and w_max > 0, "w_max", w_max, "must be > 0")
-    n = max(2, round(gains.horizon_s / ts))
-    require(n <= 200, "nmpc.horizon_s", gains.horizon_s,
-            f"gives {n} intervals at Ts = {fmt(ts)} s (at most 200)")
     rhs = gen.load("model_design_rhs")
     nx, nu, npm = rhs.numel_in(0), rhs.numel_in(1), rhs.numel_in(2)
     m_sub = gains.substeps
@@ -668,13 +662,7 @@ def build_turn(p_full: NDArray[np.float64], z_ref: NDArray[np.float64],
     import casadi as ca
 
     gains = gains or TurnGains()
-    require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
-    require(math.isfinite(ts) and 1e-3 <= ts <= 1.0, "ts", ts, "must lie in [1 ms, 1 s]")
-    require(delay in (0, 1), "delay", delay, "must be 0 or 1")
-    require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
-    n = max(2, round(gains.horizon_s / ts))
-    require(n <= 200, "nmpc.horizon_s", gains.horizon_s,
-            f"gives {n} intervals at Ts = {fmt(ts)} s (at most 200)")
+    n = _check_build(solver, ts, delay, qpsol, gains.horizon_s)
     f = turn_model()
     nx, nu, npm = 3, 2, f.numel_in(2)
     m_sub = gains.substeps
@@ -838,6 +826,22 @@ class Trace:
     tau: NDArray[np.float64]
     samples: list[dict[str, Any]]
     info: dict[str, Any]
+
+
+def _check_build(solver: str, ts: float, delay: int, qpsol: str, horizon_s: float) -> int:
+    """The options both NMPC builders share; returns the shooting intervals ``N``.
+
+    Raises:
+        InvalidParameterError: a bad solver name, period, delay or horizon.
+    """
+    require(solver in SOLVERS, "solver", solver, f"must be one of {list(SOLVERS)}")
+    require(math.isfinite(ts) and 1e-3 <= ts <= 1.0, "ts", ts, "must lie in [1 ms, 1 s]")
+    require(delay in (0, 1), "delay", delay, "must be 0 or 1")
+    require(qpsol in ("qrqp", "osqp"), "qpsol", qpsol, "must be 'qrqp' or 'osqp'")
+    n = max(2, round(horizon_s / ts))
+    require(n <= 200, "nmpc.horizon_s", horizon_s,
+            f"gives {n} intervals at Ts = {fmt(ts)} s (at most 200)")
+    return int(n)
 
 
 def _check_run(rate_hz: float, t_final: float) -> int:
