@@ -53,6 +53,7 @@ baseline never settles while it does); "it is not" otherwise.
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
@@ -487,6 +488,54 @@ def optimal_bounds(test: Sequence[Task], bounds: Any, limit: int | None = None
     return out
 
 
+def _parking_bound(optimum: Mapping[tuple[Any, ...], Mapping[str, Any]], t: Task,
+                   row: dict[str, Any]) -> dict[str, Any] | None:
+    """:func:`evaluate`'s ``bound`` for parking: settle / optimum, and a settle time below it."""
+    t_opt = optimum[t.key()]["t_opt_s"]
+    row["settle_over_optimal"] = (row["settle_time_s"] / t_opt
+                                  if row["success"] and t_opt else None)
+    if row["success"] and t_opt is not None and row["settle_time_s"] < t_opt:
+        return {"settle_time_s": row["settle_time_s"], "t_opt_s": t_opt}
+    return None
+
+
+def evaluate(cons: Mapping[str, Contender], world: str, train: Sequence[Any],
+             test: Sequence[Any], w_max: float, t_final: float, regimes: Sequence[str],
+             summarise_rows: Callable[[Sequence[Mapping[str, Any]]], dict[str, Any]],
+             bound: Callable[[Any, dict[str, Any]], dict[str, Any] | None],
+             note: Callable[[str], None], label: str,
+             score: Callable[[Sequence[Mapping[str, Any]]], float | None] = _median_settle,
+             score_name: str = "median_settle_s"
+             ) -> tuple[dict[str, Any], dict[str, dict[str, Any]], list[dict[str, Any]]]:
+    """Tune each contender on ``train`` (:func:`tune`), run it on ``test``, summarise per regime.
+
+    ``bound(task, row)`` adds the row's figure relative to the optimum and returns the
+    lower-bound violation of that row (or ``None``); the turning comparison
+    (:mod:`slipwmr.compare_turning`) runs the same steps with its own summary, bound and
+    score. ``note(f"{label}: tuning {name}")`` before each contender. Returns the
+    contenders' records (tuning and per-task rows), ``summary[regime][law]`` and the
+    violations.
+    """
+    records: dict[str, Any] = {}
+    summary: dict[str, dict[str, Any]] = {reg: {} for reg in regimes}
+    violations: list[dict[str, Any]] = []
+    for name, c in cons.items():
+        note(f"{label}: tuning {name}")
+        tuned = tune(c, world, train, w_max, t_final, score=score, score_name=score_name)
+        rows = c.run(world, test, tuned["gains"], t_final)
+        for t, row in zip(test, rows, strict=True):
+            bad = bound(t, row)
+            if bad is not None:
+                violations.append({"law": name, "task": asdict(t), **bad})
+        records[name] = {**tuned, "slip_aware": c.slip_aware,
+                         "test": [{"task": asdict(t), **r} for t, r in zip(test, rows,
+                                                                          strict=True)]}
+        for reg in regimes:
+            summary[reg][name] = summarise_rows([r for t, r in zip(test, rows, strict=True)
+                                                 if t.regime == reg])
+    return records, summary, violations
+
+
 def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
             progress: Callable[[str], None] | None = None,
             with_nmpc: bool | None = None, turning: bool = True) -> dict[str, Any]:
@@ -526,26 +575,9 @@ def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
             "train": [asdict(t) for t in train], "test": [asdict(t) for t in test],
             "optimal": [{"task": asdict(t), **optimum[t.key()]} for t in test],
             "contenders": {}}
-        summary: dict[str, dict[str, Any]] = {reg: {} for reg in REGIMES[world]}
-        violations = []
-        for name, c in cons.items():
-            note(f"{world}: tuning {name}")
-            tuned = tune(c, world, train, bounds.w_max, size["t_final"])
-            rows = c.run(world, test, tuned["gains"], size["t_final"])
-            for t, row in zip(test, rows, strict=True):
-                t_opt = optimum[t.key()]["t_opt_s"]
-                row["settle_over_optimal"] = (row["settle_time_s"] / t_opt
-                                              if row["success"] and t_opt else None)
-                if row["success"] and t_opt is not None and row["settle_time_s"] < t_opt:
-                    violations.append({"law": name, "task": asdict(t),
-                                       "settle_time_s": row["settle_time_s"],
-                                       "t_opt_s": t_opt})
-            wd["contenders"][name] = {**tuned, "slip_aware": c.slip_aware,
-                                      "test": [{"task": asdict(t), **r}
-                                               for t, r in zip(test, rows, strict=True)]}
-            for reg in REGIMES[world]:
-                summary[reg][name] = summarise([r for t, r in zip(test, rows, strict=True)
-                                                if t.regime == reg])
+        wd["contenders"], summary, violations = evaluate(
+            cons, world, train, test, bounds.w_max, size["t_final"], list(REGIMES[world]),
+            summarise, functools.partial(_parking_bound, optimum), note, world)
         wd["summary"] = summary
         wd["verdicts"] = verdicts(summary, [n for n, c in cons.items() if c.slip_aware])
         wd["lower_bound_violations"] = violations

@@ -307,11 +307,19 @@ def verdicts(summary: Mapping[str, Mapping[str, Mapping[str, Any]]],
     return out
 
 
+def _inside_optimum(t: TurnTask, row: dict[str, Any]) -> dict[str, Any] | None:
+    """:func:`slipwmr.compare.evaluate`'s ``bound``: a held circle inside the optimum."""
+    ro = row.get("radius_over_optimal")
+    if row["success"] and ro is not None and ro < 1.0:
+        return {"radius_over_optimal": ro}
+    return None
+
+
 def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
             progress: Callable[[str], None] | None = None, with_nmpc: bool = True,
             w_max: float | None = None) -> dict[str, Any]:
     """The turning comparison (``quick``: :data:`SIZES` ``quick``); JSON-ready."""
-    from slipwmr.compare import tune
+    from slipwmr.compare import evaluate
     from slipwmr.optimal import Bounds
 
     note = progress or (lambda s: None)
@@ -334,24 +342,11 @@ def compare(quick: bool = True, worlds: Sequence[str] = WORLD_NAMES,
                               "test": [asdict(t) for t in test],
                               "optimal": [{"task": asdict(t), **_opt_record(t)} for t in test],
                               "contenders": {}}
-        summary: dict[str, dict[str, Any]] = {reg: {} for reg in REGIMES}
-        violations = []
-        for name, c in cons.items():
-            note(f"turning, {world}: tuning {name}")
-            tuned = tune(_as_contender(c), world, train, w_max, float(size["t_final"]),
-                         score=_median_radius, score_name="median_radius_over_optimal")
-            rows = c.run(test, tuned["gains"], float(size["t_final"]))
-            for t, row in zip(test, rows, strict=True):
-                ro = row.get("radius_over_optimal")
-                if row["success"] and ro is not None and ro < 1.0:
-                    violations.append({"law": name, "task": asdict(t),
-                                       "radius_over_optimal": ro})
-            wd["contenders"][name] = {**tuned, "slip_aware": c.slip_aware,
-                                      "test": [{"task": asdict(t), **r}
-                                               for t, r in zip(test, rows, strict=True)]}
-            for reg in REGIMES:
-                summary[reg][name] = summarise([r for t, r in zip(test, rows, strict=True)
-                                                if t.regime == reg])
+        wd["contenders"], summary, violations = evaluate(
+            {n: _as_contender(c) for n, c in cons.items()}, world, train, test, w_max,
+            float(size["t_final"]), list(REGIMES), summarise, _inside_optimum, note,
+            f"turning, {world}", score=_median_radius,
+            score_name="median_radius_over_optimal")
         wd["summary"] = summary
         wd["verdicts"] = verdicts(summary, [n for n, c in cons.items() if c.slip_aware])
         wd["lower_bound_violations"] = violations
