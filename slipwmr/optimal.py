@@ -55,7 +55,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -891,7 +891,8 @@ def turn_entry(speed: float, tyre: TyreParams | None = None, robot: RobotParams 
                bounds: Bounds | None = None, yaw_rate: float | None = None,
                n_intervals: int = 30, substeps: int = 2, max_iter: int = 1000,
                t_guess: float | None = None,
-               t_factors: Sequence[float] = ENTRY_T_FACTORS) -> OcpResult:
+               t_factors: Sequence[float] = ENTRY_T_FACTORS,
+               steady: Mapping[str, Any] | None = None) -> OcpResult:
     """The time-optimal entry from straight driving at ``speed`` into a steady turn.
 
     Start: driving straight at ``speed`` with rolling wheels (an equilibrium of the full
@@ -904,7 +905,9 @@ def turn_entry(speed: float, tyre: TyreParams | None = None, robot: RobotParams 
     accelerations as inputs (:func:`_full_augmented`), ``substeps`` Radau IIA steps per
     interval, the torque and wheel-speed bounds at every node and stage point. The
     final-time guesses ``t_factors x t_guess`` (default :data:`ENTRY_T_FACTORS` x a rule
-    of speed and friction) are each solved; the shortest time is the result.
+    of speed and friction) are each solved; the shortest time is the result. ``steady``:
+    :func:`steady_turn`'s result at the same speed, tyre, robot and bounds, when the
+    caller has it already (else it is solved here).
 
     Raises:
         InvalidParameterError: ``speed <= 0``, ``yaw_rate <= 0``, ``n_intervals < 4``.
@@ -918,7 +921,7 @@ def turn_entry(speed: float, tyre: TyreParams | None = None, robot: RobotParams 
     tyre = tyre or TyreParams()
     robot = robot or RobotParams()
     bounds = bounds or Bounds.robot_world()
-    ss = steady_turn(speed, tyre, robot, bounds)
+    ss = steady if steady is not None else steady_turn(speed, tyre, robot, bounds)
     # the tightest circle's own yaw rate is a single point of the end set (no interior:
     # IPOPT then ended Infeasible or at its iteration limit in 2 of 5 cases measured)
     target = ENTRY_YAW_FRACTION * ss["yaw_rate_rad_s"] if yaw_rate is None else yaw_rate
@@ -1044,7 +1047,7 @@ def run(args: argparse.Namespace) -> int:
                tau_max=b.tau_max if args.tau_max is None else args.tau_max)
     if getattr(args, "turn_speed", None) is not None:  # the turning problems ([tyre], [robot])
         steady = steady_turn(args.turn_speed, cfg.tyre, cfg.robot, b)
-        entry = turn_entry(args.turn_speed, cfg.tyre, cfg.robot, b)
+        entry = turn_entry(args.turn_speed, cfg.tyre, cfg.robot, b, steady=steady)
         with atomic_output_dir(out) as tmp:
             (Path(tmp) / "optimal.json").write_text(dumps_json(
                 {"steady_turn": steady, "turn_entry": entry.to_json()}))
