@@ -1839,7 +1839,9 @@ def run(args: argparse.Namespace) -> int:
                       raise_errors=True, keep_trace=True)
     tr = m.pop("trace")
     _write_run(out, m, tr, every=10 if args.world == "robot" else 1)
+    settle = m["settle_time_s"]
     print(f"nmpc ({m['solver']}, {args.world} world, {rate:g} Hz): settle "
-          f"{m['settle_time_s']} s, final {m['final_pos_err_m']:.3g} m / "
+          f"{'never' if settle is None else f'{settle:.4g} s'}, final "
+          f"{m['final_pos_err_m']:.3g} m / "
           f"{m['final_phi_err_rad']:.3g} rad, {_solve_line(m, rate)} -> {out}")
     return 0
