@@ -222,7 +222,7 @@ def _robot_rows(law: str, task_list: Sequence[Task], gains: Mapping[str, float],
     from slipwmr.params import RegulationGains
     from slipwmr.regulation import BOUNDS
     from slipwmr.world import scenarios as sc
-    from slipwmr.world.loop import noise_rows, run
+    from slipwmr.world.loop import loop_noise, run
     from slipwmr.world.run import regulation_loop
 
     rows = []
@@ -248,7 +248,7 @@ def _robot_rows(law: str, task_list: Sequence[Task], gains: Mapping[str, float],
             cfg = _robot_cfg(task.regime, t_final, "torque", replace(RegulationGains(), **g))
             loop, info = regulation_loop("phased", cfg, x0)
         cfg = cfg.resolved()
-        noise = noise_rows(int(cfg.world.sensors.seed), round(cfg.t_final / loop.ts), loop.nw)
+        noise = loop_noise(loop, int(cfg.world.sensors.seed), round(cfg.t_final / loop.ts))
         res = run(loop, x0, cfg.t_final, cfg.record_every, noise, bounds=BOUNDS,
                   meta={"world": "robot"})
         rows.append(row_metrics(res.t, res["x0"], res["y0"], res["phi"],

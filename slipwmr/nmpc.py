@@ -1025,7 +1025,7 @@ def _robot_samples(loop: Any, info: dict[str, Any], ctl: Nmpc, n_samples: int, t
     Returns:
         ``t, x, labels, u_wheel, cmd, tau, samples`` of a :class:`Trace`.
     """
-    from slipwmr.world.loop import noise_rows
+    from slipwmr.world.loop import loop_noise
 
     w = info["world"]
     n_c = info["n_control_ticks"]
@@ -1033,7 +1033,7 @@ def _robot_samples(loop: Any, info: dict[str, Any], ctl: Nmpc, n_samples: int, t
     a = w.actuators
     measure, window = _window_functions(loop, n_c)
     ns = loop.blocks["sensors"].state0.size
-    noise = noise_rows(int(w.sensors.seed), n_samples * n_c, loop.nw)
+    noise = loop_noise(loop, int(w.sensors.seed), n_samples * n_c)
     z = np.concatenate([info["x0"], loop.xd0])
     nx = loop.nx
     labels = tuple(loop.labels["x"])

@@ -179,11 +179,34 @@ def test_swapping_a_block_changes_only_that_block() -> None:
 
 
 def test_servo_drive_saturates_the_torque() -> None:
-    w = World(actuators=Actuators(drive="servo", tau_max=1e-3, motor_lag_s=0.0))
+    w = World(actuators=Actuators(drive="servo", tau_max=1e-3, motor_lag_s=0.0,
+                                  torque_noise=0.0))
     run_ = W.simulate_regulation("corrected", robot_cfg=replace(SHORT, world=w))
     tau = run_.result.u
     assert np.max(np.abs(tau)) <= 1e-3 + 1e-15
     assert np.max(np.abs(tau)) == pytest.approx(1e-3)
+
+
+def test_the_plant_receives_the_motor_torque_plus_its_disturbance() -> None:
+    """``actuators.torque_noise``: the plant's torque is the reported (saturated, lagged)
+    torque plus white noise of that std from the seed's second stream; the sensors' noise
+    of a seed is unchanged by it."""
+    from slipwmr.world import scenarios as sc
+    from slipwmr.world.loop import noise_rows
+
+    for drive in (sc.torque_drive(World(actuators=Actuators(torque_noise=0.02))),
+                  sc.wheel_speed_servo(World(actuators=Actuators(torque_noise=0.02)))):
+        xa = np.zeros(drive.state0.size)
+        u, xa_next = drive.fn([0.3, -0.2], np.zeros(len(sc.Y_LABELS)), xa, [1.0, -2.0],
+                              drive.params)
+        reported = np.asarray(xa_next).ravel()[-2:]
+        np.testing.assert_allclose(np.asarray(u).ravel() - reported, [0.02, -0.04], atol=1e-15)
+    a, b = noise_rows(3, 50, 11), noise_rows(3, 50, 11, 2)
+    assert np.array_equal(a, b[:, :11]) and b.shape == (51, 13)
+    res = {sd: W.simulate_regulation("corrected", robot_cfg=replace(
+        SHORT, world=World(actuators=Actuators(torque_noise=sd)))).result for sd in (0.0, 0.02)}
+    r = res[0.02]
+    assert 0 < abs(float(r.x[-1, 0] - res[0.0].x[-1, 0]))  # the plant felt it
 
 
 def test_step_halving_estimate_is_reported_and_small() -> None:
@@ -414,3 +437,15 @@ def test_robot_turn_at_low_friction_needs_the_alpha_floor() -> None:
     assert m["radius_over_limit"] <= 1.07 and m["f3_steady_over_peak"] >= 0.93
     stalled = W.simulate_turn(0.1, 2.0, robot_cfg=replace(cfg, alpha_min_N=0.0)).metrics
     assert stalled["radius_over_limit"] > 5.0  # the defect the floor mends
+
+
+def test_turning_bars_of_a_run_without_a_steady_state_fail_instead_of_raising() -> None:
+    """A diverged turn has no steady radius (None): its bars are False, not a TypeError."""
+    m = {"radius_over_limit": None, "f3_steady_over_peak": None, "speed_rms_error_m_s": None,
+         "speed_m_s": 2.0}
+    from slipwmr.world.run import turning_bars
+
+    assert turning_bars(m) == {"radius": False, "f3": False, "speed": False}
+    good = {"radius_over_limit": 1.01, "f3_steady_over_peak": 0.99,
+            "speed_rms_error_m_s": 0.001, "speed_m_s": 2.0}
+    assert turning_bars(good) == {"radius": True, "f3": True, "speed": True}

@@ -11,12 +11,15 @@ period ``Ts``) is
 2. ``estimator(y) -> xhat``: what the law is fed (pass-through until the estimation issue);
 3. ``controller(xhat, xk, p_ctl) -> (cmd, xk+)``: the law, run every ``N_c`` ticks and held
    (zero-order hold), optionally one sample late;
-4. ``actuators(cmd, y, xa, p_act) -> (u, xa+)``: servo / saturation / motor lag; the last
-   two entries of ``xa`` are always the applied torques (``u_prev`` of the next tick);
+4. ``actuators(cmd, y, xa, [n_a,] p_act) -> (u, xa+)``: servo / saturation / motor lag; the
+   last two entries of ``xa`` are always the torques the motor driver reports (``u_prev``
+   of the next tick); ``u``, what the plant receives, adds the torque disturbance when the
+   block has noise inputs (``n_a``: this tick's standard-normal row of the actuators);
 5. ``plant(x, u, p_plant) -> xdot``: integrated over the tick by ``substeps`` RK4 steps with
    ``u`` held.
 
-The discrete state ``xd = [xs; xk; xa]`` and the noise ``w`` are exactly the engine
+The noise row of a tick is ``w = [n; n_a]`` (sensors' columns first). The discrete state
+``xd = [xs; xk; xa]`` and the noise ``w`` are exactly the engine
 contract's roles ``xd`` and ``w`` (COMMON.md); :meth:`WorldLoop.tick` is the contract's
 ``controller(x, xd, w, t) -> (u, xd_next)``. To swap a block, build your own
 :class:`Block` with the same ports and pass it to :func:`assemble` (see the README).
@@ -47,7 +50,8 @@ class Block:
         state_labels, state_units: names and units of the discrete state.
         out_labels, out_units: names and units of the main output (``y``, ``xhat``,
             ``cmd``, ``u`` or ``xdot``).
-        noise_labels: names of the standard-normal noise inputs (sensors only).
+        noise_labels: names of the standard-normal noise inputs (sensors and actuators;
+            an actuators block with noise inputs takes them before ``p_act``).
         signals: optional Function ``(x, u, p_plant) -> sig`` (plant) or
             ``(xhat, p_ctl) -> sig`` (controller) recorded at every row.
         signal_labels, signal_units: names and units of ``signals``' output.
@@ -80,7 +84,8 @@ class WorldLoop:
         blocks: the blocks by role.
         tick: ``(x, xd, w, t, P) -> (x_next, xd_next, u)``: one servo tick.
         rows: ``(x, xd, w, t, P) -> row``: the recorded row at a tick.
-        nx, nxd, nw, nP: sizes.
+        nx, nxd, nw, nP: sizes (``nw`` = the sensors' ``nw_sensors`` noise columns, then the
+            actuators').
         P: the packed parameter vector (all blocks' ``params``).
         xd0: initial discrete state.
         labels, units: per group ``x``, ``xd``, ``u``, ``sig``.
@@ -101,6 +106,13 @@ class WorldLoop:
     ts: float
     substeps: int
     continuous: bool = False
+    nw_sensors: int = -1
+
+    @property
+    def noise_split(self) -> tuple[int, int]:
+        """``(sensor columns, actuator columns)`` of the noise row."""
+        ns = self.nw if self.nw_sensors < 0 else self.nw_sensors
+        return ns, self.nw - ns
 
     @property
     def sources(self) -> dict[str, str]:
@@ -148,7 +160,8 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
     ns, nk, na = (b.state0.size for b in (sensors, controller, actuators))
     ne = estimator.state0.size  # (H hook) a stateful estimator: fn(y, xe, u_prev, p_est)
     nxd = ns + nk + na + ne
-    nw = len(sensors.noise_labels)
+    nw_s, nw_a = len(sensors.noise_labels), len(actuators.noise_labels)
+    nw = nw_s + nw_a
     sizes = [b.params.size for b in (plant, actuators, controller, sensors, estimator)]
     P = np.concatenate([plant.params, actuators.params, controller.params, sensors.params,
                         estimator.params])
@@ -163,7 +176,8 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
     if na < 2:
         raise InvalidParameterError("actuator state must end with the applied torques")
     u_prev = xa[na - 2:]
-    y_sensed, xs_next = sensors.fn(x, xs, u_prev, w, psn)
+    y_sensed, xs_next = sensors.fn(x, xs, u_prev, w[:nw_s], psn)
+    w_act = [w[nw_s:]] if nw_a else []
     n_true = nx - 2  # the plant state less the wheel angles
 
     def chain(yy: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
@@ -172,7 +186,7 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
         else:
             xh, xe_n = estimator.fn(yy), ca.SX(0, 1)
         c, xk_n = controller.fn(xh, xk, pc)
-        uu, xa_n = actuators.fn(c, yy, xa, pa)
+        uu, xa_n = actuators.fn(c, yy, xa, *w_act, pa)
         return xh, xe_n, c, xk_n, uu, xa_n
 
     def truth(z: Any) -> Any:
@@ -226,7 +240,7 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
     xd0 = np.concatenate([sensors.state0, controller.state0, actuators.state0,
                           estimator.state0])
     return WorldLoop(name, blocks, tick, rows, nx, nxd, nw, P, xd0, labels, units, ts,
-                     substeps, continuous)
+                     substeps, continuous, nw_s)
 
 
 def names_in(fn: ca.Function) -> Sequence[str]:

@@ -174,9 +174,20 @@ def _advance(loop: WorldLoop, z: NDArray[np.float64], noise: NDArray[np.float64]
     return np.concatenate([x, xd])
 
 
-def noise_rows(seed: int, n_ticks: int, nw: int) -> NDArray[np.float64]:
-    """Standard-normal noise ``(n_ticks + 1, nw)`` from ``numpy.random.default_rng(seed)``."""
-    return np.random.default_rng(seed).standard_normal((n_ticks + 1, nw))
+def noise_rows(seed: int, n_ticks: int, nw: int, nw_act: int = 0) -> NDArray[np.float64]:
+    """Standard-normal noise ``(n_ticks + 1, nw + nw_act)``: the sensors' ``nw`` columns
+    from ``numpy.random.default_rng(seed)``, the actuators' ``nw_act`` from
+    ``default_rng([seed, 1])`` (so a seed's sensor noise does not depend on the actuators)."""
+    rows = np.random.default_rng(seed).standard_normal((n_ticks + 1, nw))
+    if not nw_act:
+        return rows
+    act = np.random.default_rng([seed, 1]).standard_normal((n_ticks + 1, nw_act))
+    return np.hstack([rows, act])
+
+
+def loop_noise(loop: WorldLoop, seed: int, n_ticks: int) -> NDArray[np.float64]:
+    """The noise rows of ``loop`` for ``seed`` (:func:`noise_rows` with its column split)."""
+    return noise_rows(seed, n_ticks, *loop.noise_split)
 
 
 def ticks(t_final: float, ts: float) -> int:

@@ -95,6 +95,14 @@ class Actuators:
             force commands as motor torques, ``robot_force_torque``: the cascade the robot
             world needs) or ``"servo"`` (its wheel-speed commands through the PI servo:
             measured to fail, see the README).
+        torque_noise: motor torque disturbance, std per servo tick [N m] (>= 0): white from
+            tick to tick, held over a tick, independent per wheel, added to the torque the
+            motor delivers after saturation and lag (current-loop ripple, cogging, gear
+            friction that the driver's torque does not report). The plant receives it; the
+            driver reports (``tau_a``, what an estimator is fed) the torque without it. Its
+            draws are the seed's second stream (``default_rng([seed, 1])``), so the sensor
+            noise of a seed does not depend on it. Default 0.01 N m (0.125 % of
+            ``tau_max``); 0 gives the noise-free motor of the first robot-world releases.
     """
 
     servo_rate_hz: float = 1000.0
@@ -104,6 +112,7 @@ class Actuators:
     w_max: float = 60.0
     motor_lag_s: float = 0.002
     drive: str = "torque"
+    torque_noise: float = 0.01
 
     def __post_init__(self) -> None:
         check_finite(self)
@@ -117,6 +126,8 @@ class Actuators:
         require(self.w_max > 0, "actuators.w_max", self.w_max, "must be > 0")
         require(self.motor_lag_s >= 0, "actuators.motor_lag_s", self.motor_lag_s,
                  "must be >= 0")
+        require(self.torque_noise >= 0, "actuators.torque_noise", self.torque_noise,
+                 "must be >= 0 (a std)")
 
     @property
     def ts(self) -> float:

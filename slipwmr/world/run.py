@@ -21,7 +21,7 @@ from slipwmr.errors import InvalidParameterError
 from slipwmr.params import RobotParams
 from slipwmr.world import scenarios as sc
 from slipwmr.world.blocks import Block, WorldLoop, assemble
-from slipwmr.world.loop import noise_rows, run
+from slipwmr.world.loop import loop_noise, run
 from slipwmr.world.params import WORLDS, World
 
 REGULATION_RATE_HZ = 100.0
@@ -194,7 +194,7 @@ def _regulation_result(law: str, cfg: RobotRegulation, x0: np.ndarray,
         loop = assemble(**loop.blocks, ts=loop.ts, substeps=substeps, name=loop.name,
                         continuous=loop.continuous)
     n_ticks = round(cfg.t_final / loop.ts)
-    noise = noise_rows(int(cfg.world.sensors.seed), n_ticks, loop.nw)
+    noise = loop_noise(loop, int(cfg.world.sensors.seed), n_ticks)
     res = run(loop, x0, cfg.t_final, cfg.record_every, noise, bounds=BOUNDS,
               meta={"world": "robot"})
     return res, loop, info
@@ -352,9 +352,13 @@ def turning_bars(m: Mapping[str, Any]) -> dict[str, bool]:
     Plus the speed held (rms error < 1 % of it, the ideal world's bar): a robot that slows
     down turns inside the limit at its set speed and would meet the radius bar for free.
     """
-    return {"radius": bool(m["radius_over_limit"] <= 1.05),
-            "f3": bool(m["f3_steady_over_peak"] >= 0.95),
-            "speed": bool(m["speed_rms_error_m_s"] < 0.01 * m["speed_m_s"])}
+    def ok(key: str, test: Any) -> bool:  # a run without the metric (diverged) fails it
+        v = m.get(key)
+        return v is not None and bool(test(v))
+
+    return {"radius": ok("radius_over_limit", lambda v: v <= 1.05),
+            "f3": ok("f3_steady_over_peak", lambda v: v >= 0.95),
+            "speed": ok("speed_rms_error_m_s", lambda v: v < 0.01 * m["speed_m_s"])}
 
 
 def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
@@ -393,7 +397,7 @@ def _turn_result(controller: str, cfg: RobotTurning, tyre: Any, ctl_tyre: Any,
     loop = assemble(**blocks, ts=w.actuators.ts, substeps=substeps, continuous=False,
                     name=f"world_turn_{controller}")
     n_ticks = round(sim.t_final / loop.ts)
-    noise = noise_rows(int(w.sensors.seed), n_ticks, loop.nw)
+    noise = loop_noise(loop, int(w.sensors.seed), n_ticks)
     t0 = time.perf_counter()
     res = run(loop, x0, sim.t_final, int(sim.record_every), noise, meta={"world": "robot"})
     res.meta["wall_time_s"] = time.perf_counter() - t0  # type: ignore[index]

@@ -343,55 +343,72 @@ def turning_controller(controller: str, p_model: Mapping[str, float], gains: NDA
 # --- actuators ---------------------------------------------------------------------------
 
 
+#: the actuators' noise inputs (standard normal, one per wheel): the torque disturbance
+TORQUE_NOISE_LABELS: tuple[str, ...] = ("n_tau1", "n_tau2")
+
+
 def wheel_speed_servo(world: World) -> Block:
-    """``robot_servo``: PI on the encoder speed, anti-windup, saturation, motor lag."""
+    """``robot_servo``: PI on the encoder speed, anti-windup, saturation, motor lag; the
+    plant receives the torque plus the disturbance (``actuators.torque_noise``)."""
     a = world.actuators
     servo = gen.load("robot_servo")
     cmd, y, xa = ca.SX.sym("cmd", 2), ca.SX.sym("y", len(Y_LABELS)), ca.SX.sym("xa", 4)
-    p = ca.SX.sym("p_act", 6)
-    tau, xa_next = servo(cmd, y[6:8], xa, p)
-    fn = ca.Function("actuators", [cmd, y, xa, p], [tau, xa_next],
-                     ["cmd", "y", "xa", "p_act"], ["u", "xa_next"])
+    w = ca.SX.sym("w", 2)
+    p = ca.SX.sym("p_act", 7)
+    tau, xa_next = servo(cmd, y[6:8], xa, p[:6])
+    fn = ca.Function("actuators", [cmd, y, xa, w, p], [tau + p[6] * w, xa_next],
+                     ["cmd", "y", "xa", "w", "p_act"], ["u", "xa_next"])
     pv = _vec("robot_servo", "p_servo", {"kp_w": a.kp, "ki_w": a.ki, "tau_max": a.tau_max,
                                          "w_max": a.w_max, "T_m": a.motor_lag_s, "Ts": a.ts})
-    return Block("actuators", fn, pv, np.zeros(4), ("i_w1", "i_w2", "tau_a1", "tau_a2"),
+    return Block("actuators", fn, np.append(pv, a.torque_noise), np.zeros(4),
+                 ("i_w1", "i_w2", "tau_a1", "tau_a2"),
                  ("1", "1", "N*m", "N*m"), ("tau1", "tau2"), ("N*m", "N*m"),
+                 noise_labels=TORQUE_NOISE_LABELS,
                  sources={"servo speed feedback": "wheel encoders"},
-                 doc="wheel-speed PI servo, saturated, motor lag")
+                 doc=f"wheel-speed PI servo, saturated, motor lag, torque disturbance "
+                     f"{a.torque_noise:g} N m")
 
 
 def force_drive(world: World, p_design: Mapping[str, float]) -> Block:
     """Force commands -> torques (``robot_force_torque``, on the measured state and the
-    controller's model), then saturation and motor lag (``robot_torque``)."""
+    controller's model), then saturation and motor lag (``robot_torque``); the plant
+    receives the torque plus the disturbance (``actuators.torque_noise``)."""
     a = world.actuators
     ft, f = gen.load("robot_force_torque"), gen.load("robot_torque")
     npd = ft.numel_in(2)
     cmd, y, xa = ca.SX.sym("cmd", 2), ca.SX.sym("y", len(Y_LABELS)), ca.SX.sym("xa", 2)
-    p = ca.SX.sym("p_act", 3 + npd)
-    tau = f(ft(y[0:6], cmd, p[3:]), xa, p[:3])
-    fn = ca.Function("actuators", [cmd, y, xa, p], [tau, tau], ["cmd", "y", "xa", "p_act"],
-                     ["u", "xa_next"])
+    w = ca.SX.sym("w", 2)
+    p = ca.SX.sym("p_act", 4 + npd)
+    tau = f(ft(y[0:6], cmd, p[4:]), xa, p[:3])
+    fn = ca.Function("actuators", [cmd, y, xa, w, p], [tau + p[3] * w, tau],
+                     ["cmd", "y", "xa", "w", "p_act"], ["u", "xa_next"])
     pv = np.array([*_vec("robot_torque", "p", {"tau_max": a.tau_max, "T_m": a.motor_lag_s,
-                                               "Ts": a.ts}),
+                                               "Ts": a.ts}), a.torque_noise,
                    *_vec("robot_force_torque", "p", p_design)])
     return Block("actuators", fn, pv, np.zeros(2), ("tau_a1", "tau_a2"), ("N*m", "N*m"),
-                 ("tau1", "tau2"), ("N*m", "N*m"),
-                 doc="force commands as motor torques (Eq. 1b), saturated, motor lag")
+                 ("tau1", "tau2"), ("N*m", "N*m"), noise_labels=TORQUE_NOISE_LABELS,
+                 doc=f"force commands as motor torques (Eq. 1b), saturated, motor lag, torque "
+                     f"disturbance {a.torque_noise:g} N m")
 
 
 def torque_drive(world: World, tau0: NDArray[np.float64] | None = None) -> Block:
-    """``robot_torque``: torque commands saturated and lagged."""
+    """``robot_torque``: torque commands saturated and lagged; the plant receives the torque
+    plus the disturbance (``actuators.torque_noise``)."""
     a = world.actuators
     f = gen.load("robot_torque")
     cmd, y, xa = ca.SX.sym("cmd", 2), ca.SX.sym("y", len(Y_LABELS)), ca.SX.sym("xa", 2)
-    p = ca.SX.sym("p_act", 3)
-    tau = f(cmd, xa, p)
-    fn = ca.Function("actuators", [cmd, y, xa, p], [tau, tau], ["cmd", "y", "xa", "p_act"],
-                     ["u", "xa_next"])
+    w = ca.SX.sym("w", 2)
+    p = ca.SX.sym("p_act", 4)
+    tau = f(cmd, xa, p[:3])
+    fn = ca.Function("actuators", [cmd, y, xa, w, p], [tau + p[3] * w, tau],
+                     ["cmd", "y", "xa", "w", "p_act"], ["u", "xa_next"])
     pv = _vec("robot_torque", "p", {"tau_max": a.tau_max, "T_m": a.motor_lag_s, "Ts": a.ts})
-    return Block("actuators", fn, pv, np.zeros(2) if tau0 is None else np.asarray(tau0, float),
+    return Block("actuators", fn, np.append(pv, a.torque_noise),
+                 np.zeros(2) if tau0 is None else np.asarray(tau0, float),
                  ("tau_a1", "tau_a2"), ("N*m", "N*m"), ("tau1", "tau2"), ("N*m", "N*m"),
-                 doc="torque saturation and motor lag")
+                 noise_labels=TORQUE_NOISE_LABELS,
+                 doc=f"torque saturation and motor lag, torque disturbance "
+                     f"{a.torque_noise:g} N m")
 
 
 # --- controller model --------------------------------------------------------------------
