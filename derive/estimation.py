@@ -19,13 +19,15 @@ Nothing here is in the paper (its laws assume ``v1, v2, eta'`` and the slip meas
 * :func:`emit_composed`: the filter itself, built in CasADi from the emitted functions by
   algorithmic differentiation (``ca.jacobian``; no finite differences, nothing retyped):
   ``estimation_predict`` (one RK4 step of length ``dt`` of the state, ``P+ = F P F' + Q dt``
-  with ``F`` the Jacobian of the RK4 map) and ``estimation_update_<sensor>`` (Joseph form;
+  with ``F`` the Jacobian of the RK4 map, plus the motor-torque disturbance through
+  ``G = d x+ / d tau``) and ``estimation_update_<sensor>`` (Joseph form;
   innovation and NIS). Covariances travel column-major-flattened (``P`` is ``n^2`` long);
   ``Q`` (spectral densities) and ``R`` (variances) are diagonals.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from functools import cache
 from typing import Any
@@ -160,20 +162,30 @@ def _rk4(f: ca.Function, x: ca.SX, u: ca.SX, p: ca.SX, dt: ca.SX) -> ca.SX:
 def build_predict(funcs: dict[str, Any]) -> ca.Function:
     """EKF prediction (ours): one RK4 step of ``estimation_process`` and its covariance.
 
-    ``x+ = RK4(x, tau, dt)``, ``F = d x+ / d x`` by ``ca.jacobian`` (algorithmic
-    differentiation of the emitted process model), ``P+ = F P F' + diag(q) dt``,
-    symmetrised.
+    The motor torques of a tick are the applied ones plus a disturbance ``w`` (white from
+    tick to tick, held over the tick: the robot world's ``actuators.torque_noise``) of
+    variance ``s_tau``. Over a tick of several RK4 steps ``w`` is one constant, so the step
+    carries the cross-covariance ``C = cov(x, w)`` (zero at the start of a tick):
+    ``x+ = RK4(x, tau, dt)``, ``F = d x+ / d x``, ``G = d x+ / d tau`` by ``ca.jacobian``
+    (algorithmic differentiation of the emitted process model),
+    ``P+ = F P F' + F C G' + G C' F' + G S G' + diag(q) dt``, ``C+ = F C + G S``
+    (``S = diag(s_tau)``), ``P+`` symmetrised. With one step per tick and ``C = 0`` this is
+    ``F P F' + G S G'``.
     """
     f = funcs["estimation_process"]
     x, P, u = ca.SX.sym("x", NX), ca.SX.sym("P", NX * NX), ca.SX.sym("tau", 2)
+    C, s_tau = ca.SX.sym("C", NX * 2), ca.SX.sym("s_tau", 2)
     q, p, dt = ca.SX.sym("q", NX), ca.SX.sym("p", len(P_EKF)), ca.SX.sym("dt")
     xn = _rk4(f, x, u, p, dt)
-    F = ca.jacobian(xn, x)
-    Pm = ca.reshape(P, NX, NX)
-    Pn = F @ Pm @ F.T + ca.diag(q) * dt
+    F, G = ca.jacobian(xn, x), ca.jacobian(xn, u)
+    Pm, Cm, Sw = ca.reshape(P, NX, NX), ca.reshape(C, NX, 2), ca.diag(s_tau)
+    FC = F @ Cm @ G.T
+    Pn = F @ Pm @ F.T + FC + FC.T + G @ Sw @ G.T + ca.diag(q) * dt
     Pn = (Pn + Pn.T) / 2
-    return ca.Function("estimation_predict", [x, P, u, q, p, dt], [xn, ca.vec(Pn)],
-                       ["x", "P", "tau", "q", "p", "dt"], ["x_pred", "P_pred"])
+    return ca.Function("estimation_predict", [x, P, C, u, q, s_tau, p, dt],
+                       [xn, ca.vec(Pn), ca.vec(F @ Cm + G @ Sw)],
+                       ["x", "P", "C", "tau", "q", "s_tau", "p", "dt"],
+                       ["x_pred", "P_pred", "C_pred"])
 
 
 def build_step_state(funcs: dict[str, Any]) -> ca.Function:
@@ -181,7 +193,7 @@ def build_step_state(funcs: dict[str, Any]) -> ca.Function:
 
     The stiff regulation tyre needs many RK4 steps per tick for stability; the prediction
     then moves the state by these and the covariance once per tick
-    (:func:`build_predict_implicit`).
+    (:func:`build_predict_zoh`).
     """
     f = funcs["estimation_process"]
     x, u = ca.SX.sym("x", NX), ca.SX.sym("tau", 2)
@@ -190,26 +202,90 @@ def build_step_state(funcs: dict[str, Any]) -> ca.Function:
                        ["x", "tau", "p", "dt"], ["x_pred"])
 
 
-def build_predict_implicit(funcs: dict[str, Any]) -> ca.Function:
-    """Covariance over one tick by the linearly implicit (backward Euler) transition (ours).
+#: squarings of the scaled exponential (:func:`expm_zoh`): ``||A dt|| / 2^12 <= 0.5`` up to
+#: ``||A dt|| = 2048`` (measured on the runs: spectral radius of ``A Ts`` at most 1.03 in
+#: turning, 34 in regulation at rest)
+EXPM_SQUARINGS = 12
+#: Pade (6, 6) coefficients ``c_k = (12 - k)! 6! / (12! k! (6 - k)!)``
+_PADE6 = tuple(math.factorial(12 - k) * math.factorial(6)
+               / (math.factorial(12) * math.factorial(k) * math.factorial(6 - k))
+               for k in range(7))
 
-    ``A = d f / d x`` at ``x`` (``ca.jacobian`` of the emitted process model),
-    ``M = (I - dt A)^-1`` (L-stable: a slip mode far faster than ``1/dt`` maps to its
-    quasi-steady response ``-A^-1 b`` instead of blowing up), ``P+ = M P M' + diag(q) dt``,
-    symmetrised. ``M`` is the Jacobian of the backward-Euler map ``x+ = x + dt f(x+)`` when
-    ``x`` is the END of the step, which is where the runtime evaluates it
-    (``slipwmr.estimation.predict_tick``).
+
+def expm_zoh(A: ca.SX, B: ca.SX, dt: ca.SX,
+             squarings: int = EXPM_SQUARINGS) -> tuple[ca.SX, ca.SX]:
+    """``Phi = exp(A dt)``, ``Gam = int_0^dt exp(A s) ds B`` (ours): the exact transition of
+    ``x' = A x + B w`` over ``dt`` with ``w`` held (zero-order hold).
+
+    The exponential of the augmented ``[[A, B], [0, 0]] dt`` (Van Loan 1978) by scaling and
+    squaring with a (6, 6) Pade approximant (Higham 2005, Sec. 2): scaled by
+    ``2^-squarings``, then squared back. Unlike the backward-Euler map ``(I - dt A)^-1``,
+    which is exact only for modes much slower or much faster than ``1/dt``, this is exact for
+    the linearisation at every rate: the turning tyre's wheel-spin mode has ``|lambda| dt``
+    0.7-1.0, where backward Euler's gain ``dt / (1 + |lambda| dt)`` is 0.5 dt against the
+    exact ``(1 - e^-|lambda| dt) / |lambda|`` = 0.63 dt.
+    """
+    n, m = A.size1(), B.size2()
+    X = ca.vertcat(ca.horzcat(A, B), ca.SX(m, n + m)) * (dt / 2.0**squarings)
+    eye = ca.SX.eye(n + m)
+    X2 = X @ X
+    X4 = X2 @ X2
+    X6 = X4 @ X2
+    c = _PADE6
+    U = X @ (c[1] * eye + c[3] * X2 + c[5] * X4)
+    V = c[0] * eye + c[2] * X2 + c[4] * X4 + c[6] * X6
+    E = ca.solve(V - U, V + U)
+    for _ in range(squarings):
+        E = E @ E
+    return E[:n, :n], E[:n, n:]
+
+
+#: the exact transition is trusted while ``||Phi||_1 <= ZOH_MAX_GROWTH ||M||_1`` (``M`` the
+#: backward-Euler map); beyond (or not finite), the tick takes ``M`` (:func:`build_predict_zoh`)
+ZOH_MAX_GROWTH = 10.0
+
+
+def build_predict_zoh(funcs: dict[str, Any]) -> ca.Function:
+    """Covariance over one tick by the exact transition of the linearisation (ours).
+
+    ``A = d f / d x``, ``B = d f / d tau`` at ``x`` (``ca.jacobian`` of the emitted process
+    model), ``Phi, Gam`` their zero-order-hold transition over ``dt`` (:func:`expm_zoh`;
+    ``exp(lambda dt) -> 0`` for a slip mode far faster than ``1/dt``: its old error is
+    forgotten, its new one is the quasi-steady response), ``P+ = Phi P Phi' + Gam
+    diag(s_tau) Gam' + diag(q) dt``, symmetrised: the torque disturbance ``w`` (variance
+    ``s_tau``) is held over the tick. The runtime evaluates it at the END of the tick
+    (``slipwmr.estimation.predict_tick``): at the start of a torque step from rest the slip
+    is still 0 and ``dF/dmu = 0``.
+
+    Where the linearisation has a stiff UNSTABLE mode (a wheel's ground speed crossing
+    zero inside the ``eps_v`` band: ``rho(A dt)`` above 100 measured, turning at mu 0.5,
+    1 m/s), ``exp(A dt)`` grows by ``e^100``, which the nonlinear tyre never does (its force
+    saturates within the tick). There the tick takes the backward-Euler map ``M = (I - dt
+    A)^-1``, ``G = dt M B`` instead, which maps every stiff mode, stable or not, to its
+    quasi-steady response: when ``||Phi||_1 > ZOH_MAX_GROWTH ||M||_1`` or ``Phi`` is not
+    finite. The test is relative: on a stable tyre both maps carry the same rolling coupling
+    (a body-speed error becomes ``1/r`` = 10.5 times a wheel-speed error), so an absolute
+    bound of 10 on ``||Phi||_1`` sent the regulation filter to backward Euler on most ticks
+    (10-run ANEES 15.2 against 13.3).
     """
     f = funcs["estimation_process"]
     x, P, u = ca.SX.sym("x", NX), ca.SX.sym("P", NX * NX), ca.SX.sym("tau", 2)
-    q, p, dt = ca.SX.sym("q", NX), ca.SX.sym("p", len(P_EKF)), ca.SX.sym("dt")
-    A = ca.jacobian(f(x, u, p), x)
+    q, s_tau = ca.SX.sym("q", NX), ca.SX.sym("s_tau", 2)
+    p, dt = ca.SX.sym("p", len(P_EKF)), ca.SX.sym("dt")
+    xdot = f(x, u, p)
+    A, B = ca.jacobian(xdot, x), ca.jacobian(xdot, u)
+    Phi, Gam = expm_zoh(A, B, dt)
     M = ca.solve(ca.SX.eye(NX) - dt * A, ca.SX.eye(NX))
-    Pm = ca.reshape(P, NX, NX)
-    Pn = M @ Pm @ M.T + ca.diag(q) * dt
-    Pn = (Pn + Pn.T) / 2
-    return ca.Function("estimation_predict_implicit", [x, P, u, q, p, dt], [ca.vec(Pn)],
-                       ["x", "P", "tau", "q", "p", "dt"], ["P_pred"])
+    Pm, Sw = ca.reshape(P, NX, NX), ca.diag(s_tau)
+
+    def cov(T: ca.SX, G: ca.SX) -> ca.SX:
+        Pn = T @ Pm @ T.T + G @ Sw @ G.T + ca.diag(q) * dt
+        return (Pn + Pn.T) / 2
+
+    trusted = ca.norm_1(Phi) <= ZOH_MAX_GROWTH * ca.norm_1(M)  # false for inf and NaN too
+    Pn = ca.if_else(trusted, cov(Phi, Gam), cov(M, dt * M @ B))
+    return ca.Function("estimation_predict_zoh", [x, P, u, q, s_tau, p, dt],
+                       [ca.vec(Pn)], ["x", "P", "tau", "q", "s_tau", "p", "dt"], ["P_pred"])
 
 
 def build_update(sensor: str) -> Callable[[dict[str, Any]], ca.Function]:
@@ -253,26 +329,32 @@ def emit_composed() -> list[ComposedSpec]:
     pl, pun = _labels_p(), _p_units()
     q_units = tuple(f"({v})^2*s" if v != "1" else "1/s" for v in xu)
     tau = (("tau1", "tau2"), ("N*m", "N*m"))
+    s_tau = ("s_tau", ("s_tau1", "s_tau2"), ("(N*m)^2", "(N*m)^2"))
+    cl = tuple(f"C_{i}_{j}" for j in range(2) for i in range(NX))
+    cu = tuple(f"{xu[i]}*N*m" if xu[i] != "1" else "N*m" for j in range(2) for i in range(NX))
     out = [ComposedSpec(
         "estimation_predict", build_predict,
-        (("x", xs, xu), ("P", pl, pun), ("tau", *tau),
-         ("q", tuple(f"q_{lab}" for lab in xs), q_units), ("p", ps, pu), ("dt", ("dt",), ("s",))),
-        (("x_pred", xs, xu), ("P_pred", pl, pun)), ("estimation_process",),
+        (("x", xs, xu), ("P", pl, pun), ("C", cl, cu), ("tau", *tau),
+         ("q", tuple(f"q_{lab}" for lab in xs), q_units), s_tau, ("p", ps, pu),
+         ("dt", ("dt",), ("s",))),
+        (("x_pred", xs, xu), ("P_pred", pl, pun), ("C_pred", cl, cu)), ("estimation_process",),
         ("1b", "2", "6", "10", "11"), build_predict,
-        notes="ours: RK4 step + covariance by algorithmic differentiation (ca.jacobian)"),
+        notes="ours: RK4 step + covariance (with the held torque disturbance's cross-"
+              "covariance) by algorithmic differentiation (ca.jacobian)"),
         ComposedSpec(
             "estimation_step_state", build_step_state,
             (("x", xs, xu), ("tau", *tau), ("p", ps, pu), ("dt", ("dt",), ("s",))),
             (("x_pred", xs, xu),), ("estimation_process",), ("1b", "2", "6", "10", "11"),
             build_step_state, notes="ours: one RK4 step of the EKF state"),
         ComposedSpec(
-            "estimation_predict_implicit", build_predict_implicit,
+            "estimation_predict_zoh", build_predict_zoh,
             (("x", xs, xu), ("P", pl, pun), ("tau", *tau),
-             ("q", tuple(f"q_{lab}" for lab in xs), q_units), ("p", ps, pu),
+             ("q", tuple(f"q_{lab}" for lab in xs), q_units), s_tau, ("p", ps, pu),
              ("dt", ("dt",), ("s",))),
             (("P_pred", pl, pun),), ("estimation_process",), ("1b", "2", "6", "10", "11"),
-            build_predict_implicit,
-            notes="ours: covariance by the backward-Euler transition (I - dt A)^-1, A by "
+            build_predict_zoh,
+            notes="ours: covariance by the exact zero-order-hold transition of the "
+                  "linearisation (Pade scaling and squaring of [[A, B], [0, 0]] dt); A, B by "
                   "ca.jacobian")]
     for name, (_h, labels, units) in SENSORS.items():
         r_units = tuple(f"({v})^2" if v != "1" else "1" for v in units)

@@ -7,9 +7,12 @@ into a :class:`slipwmr.world.blocks.Block` whose discrete state (in the loop's `
 (4), the counts of the last encoder update (2)]``, so one compiled call per horizon stays
 true. Each tick (the servo period ``Ts``):
 
-1. predict from the previous tick with the torques applied during it (``n_pred`` RK4
-   steps of ``Ts / n_pred``: the tyre is stiff at low speed; beyond 4 steps the covariance
-   by the backward-Euler transition linearised at the end of the tick);
+1. predict from the previous tick with the torques the motor driver reported for it
+   (``n_pred`` RK4 steps of ``Ts / n_pred``: the tyre is stiff at low speed; beyond 4 steps
+   the covariance by the exact zero-order-hold transition of the model linearised at the
+   end of the tick, ``estimation_predict_zoh``); the
+   process noise is the motors' torque disturbance (``actuators.torque_noise``) through
+   the input Jacobian;
 2. update with the encoders' counts (wheel angles; the estimator re-accumulates the count
    from the sensors' differenced speed, ``q_k = q_{k-1} + Ts w_hat_k``, exactly what the
    encoder register holds; a count equal to the last one used is not used again), the gyro,
@@ -20,12 +23,14 @@ The controller is fed ``xhat[:8]`` (X_FULL order, the pass-through estimator's l
 
 Tuning (:class:`EstimatorTuning`, TOML ``[estimator]``): measurement variances default to
 the sensor models (noise variance, plus ``step^2/12`` per quantised reading, plus the
-accelerometer's unmodelled bias squared); process noise spectral densities are the
-documented defaults below.
+accelerometer's unmodelled bias squared); the process noise defaults to the actuator model
+(the torque disturbance, entering through ``G = d x+ / d tau``); the rest are the documented
+defaults below.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
@@ -47,6 +52,10 @@ STATE_UNITS: tuple[str, ...] = ("m", "m", "rad", "m/s", "m/s", "m/s", "rad/s", "
 #: index of the friction state
 I_MU = STATE_LABELS.index("mu_e")
 ESTIMATORS: tuple[str, ...] = ("ekf", "truth")
+#: the least torque disturbance [N m] the filter assumes by default (``torque_noise`` NaN):
+#: with the world's ``actuators.torque_noise = 0`` the process noise would be 0 and the
+#: covariance of the stiff slip directions, which the tick's transition forgets, singular
+TORQUE_NOISE_FLOOR = 5e-4
 
 
 class EstimatorDivergedError(DivergenceError):
@@ -55,37 +64,38 @@ class EstimatorDivergedError(DivergenceError):
 
 @dataclass(frozen=True)
 class EstimatorTuning:
-    """``[estimator]``: the EKF's noise model and prior (NaN = derived from the sensors).
+    """``[estimator]``: the EKF's noise model and prior (NaN = derived from the world).
 
     The filter's process model is the robot world's plant itself (same equations, the
-    applied torques as inputs), so what it does not model is its own linearisation of the
-    stiff tyre over a tick (and, on a robot, torque ripple). That is the process noise:
-    an unmodelled motor torque of ``torque_noise`` per tick, white, acting on a rolling
-    wheel that carries half the robot (``J = I_w + m r^2 / 2``): wheel-spin density
-    ``q_wheel = (torque_noise / J)^2 Ts``, body-speed density ``q_vel = (r torque_noise /
-    J)^2 Ts`` (``eta_dot, v1, v2``); ``q_pose = q_angle = 0`` (kinematic integrals).
-    ``torque_noise = 5e-4 N m`` (6e-5 of ``tau_max``) is the one number not derived from
-    a sensor. With the covariance linearised at the end of each tick (``predict_tick``) the
-    filter is underconfident in both scenarios at this value (50-run ANEES: turning 7.2,
-    regulation 6.4, band [10.7, 13.4]); lower values down to a numerical floor leave its
-    steady state underconfident and make the transient while mu is learnt overconfident, and
-    no value of ``torque_noise`` and ``q_mu`` scanned puts both scenarios inside the band
-    (README, "Why the NEES is now below the band").
+    torques the motor driver reports as inputs). What it cannot know is the motors' torque
+    disturbance (``[actuators] torque_noise``: white from tick to tick, held over a tick),
+    so that is its process noise: ``torque_noise`` (default: the actuator model's) enters
+    the prediction through the input Jacobian (``Gam`` of the tick's zero-order-hold
+    transition, ``estimation_predict_zoh``; ``d x+ / d tau`` of the RK4 step with the held
+    disturbance's cross-covariance, ``estimation_predict``): ``P+ = Phi P Phi' + Gam s Gam'``.
+    It
+    reaches the wheel spin, the body speeds and the slip in the proportions the plant gives
+    them (a diagonal ``Q`` on the speeds does not: measured, 10 turning runs against a
+    disturbed plant, ANEES 87.6). ``q_vel, q_wheel`` add diagonal densities on top (0).
 
     Attributes:
         sensors: sensors the filter uses (of ``encoder, gyro, accel, pose``).
-        torque_noise: unmodelled motor torque, std per tick [N m] (drives the NaN ``q_vel,
-            q_wheel`` defaults).
+        torque_noise: the torque disturbance the filter assumes, std per tick per wheel
+            [N m]; NaN: ``[actuators] torque_noise`` (the plant's).
         q_pose: position/heading process noise density [m^2/s, rad^2/s].
-        q_vel: body-velocity process noise density (eta_dot, v1, v2) [(m/s)^2/s]; NaN:
-            derived from ``torque_noise`` (above).
-        q_wheel: wheel-speed process noise density [(rad/s)^2/s]; NaN: derived (above).
+        q_vel: extra body-velocity process noise density (eta_dot, v1, v2) [(m/s)^2/s].
+        q_wheel: extra wheel-speed process noise density [(rad/s)^2/s].
         q_angle: wheel-angle density [rad^2/s] (NaN: ``step^2 / 12 / Ts``, one quantisation
             variance per tick, for a count that stands still; measured: it throws away the
             speed information of a moving wheel, regulation ANEES 4.6 on 10 runs, encoder NIS
             1.06 of 2: the repeated count is handled by ``encoder_repeats`` instead).
-        q_mu: friction random-walk density [1/s]: the surface may change by ``sqrt(q_mu T)``
-            over ``T`` seconds (1e-4: 0.045 over 20 s); the plant's mu is constant.
+        q_mu: friction random-walk density [1/s]. The robot world's friction is constant,
+            so the model is 0; 1e-10 is a floor (drift 1e-4 over 100 s) that keeps mu's
+            variance from collapsing below what the linearisation supports: at 0, mu's std
+            reaches 1e-6 within 10 s of turning and the filter turns overconfident in the
+            mu-slip cross terms (10-run turning ANEES 14.3); at 1e-4 (the earlier default,
+            a surface changing by 0.1 over 100 s) it is underconfident (9.7; README).
+            Raise it for a surface that changes.
         q_bias: gyro-bias random-walk density [(rad/s)^2/s].
         r_encoder: count (angle) variance [rad^2]; NaN: ``step^2 / 12``.
         r_gyro: gyro variance; NaN: ``gyro_noise^2``.
@@ -110,7 +120,7 @@ class EstimatorTuning:
             ``mu0 + 2 mu0_std`` (the wheel-spin mode's rate grows with mu: a filter stepping
             at the plant's rate is unstable once its mu exceeds the plant's by 40 %);
             turning (at speed, the rest-stiffness rule does not apply), the loop's steps.
-            Beyond :data:`RK4_COVARIANCE_MAX_STEPS` the covariance takes the implicit
+            Beyond :data:`RK4_COVARIANCE_MAX_STEPS` the covariance takes the zero-order-hold
             transition once per tick.
         nis_bound: an innovation whose NIS exceeds this stops the run (divergence).
         encoder_repeats: 0 (default): a count equal to the last count the filter used is not
@@ -123,12 +133,12 @@ class EstimatorTuning:
     """
 
     sensors: tuple[str, ...] = ("encoder", "gyro", "pose")
-    torque_noise: float = 5e-4
+    torque_noise: float = math.nan
     q_pose: float = 0.0
-    q_vel: float = math.nan
-    q_wheel: float = math.nan
+    q_vel: float = 0.0
+    q_wheel: float = 0.0
     q_angle: float = 0.0
-    q_mu: float = 1e-4
+    q_mu: float = 1e-10
     q_bias: float = 1e-12
     r_encoder: float = math.nan
     r_gyro: float = math.nan
@@ -147,6 +157,7 @@ class EstimatorTuning:
     p0_cov: tuple[tuple[float, ...], ...] | None = None
     prior_sample: int = 1
     encoder_repeats: int = 0
+    mu_sigma_points: int = 1
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -160,7 +171,8 @@ class EstimatorTuning:
                     raise InvalidParameterError(f"estimator.sensors = {list(v)}: each must be "
                                                 f"one of {list(SENSORS)} (at least one)")
                 continue
-            if isinstance(v, float) and math.isnan(v) and f.name.startswith(("r_", "q_")):
+            if isinstance(v, float) and math.isnan(v) and (f.name.startswith(("r_", "q_"))
+                                                           or f.name == "torque_noise"):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise InvalidParameterError(f"estimator.{f.name} = {v!r}: must be a finite "
@@ -177,6 +189,9 @@ class EstimatorTuning:
             raise InvalidParameterError(f"estimator.mu0 = {self.mu0!r}: a friction must be > 0")
         if self.prior_sample not in (0, 1):
             raise InvalidParameterError(f"estimator.prior_sample = {self.prior_sample!r}: 0 or 1")
+        if self.mu_sigma_points not in (0, 1):
+            raise InvalidParameterError(f"estimator.mu_sigma_points = "
+                                        f"{self.mu_sigma_points!r}: 0 or 1")
         if self.encoder_repeats not in (0, 1):
             raise InvalidParameterError(f"estimator.encoder_repeats = "
                                         f"{self.encoder_repeats!r}: 0 or 1")
@@ -185,25 +200,26 @@ class EstimatorTuning:
         if self.nis_bound <= 0:
             raise InvalidParameterError(f"estimator.nis_bound = {self.nis_bound!r}: must be > 0")
 
-    def q(self, sensors: Any = None, ts: float = 1e-3,
-          robot: Mapping[str, float] | None = None) -> NDArray[np.float64]:
-        """Process noise spectral densities, EKF state order (NaN ones derived).
-
-        ``robot``: the model's ``m, r, I_w`` by label (default the Sec. 4.1 robot).
-        """
-        from slipwmr.params import RobotParams
+    def q(self, sensors: Any = None, ts: float = 1e-3) -> NDArray[np.float64]:
+        """Diagonal process noise spectral densities, EKF state order (``q_angle`` NaN:
+        one quantisation variance per tick)."""
         from slipwmr.world.params import Sensors
 
         s = sensors or Sensors()
-        rb = dict(robot) if robot is not None else asdict(RobotParams())
         step = 2 * math.pi / s.encoder_cpr
-        tq = self.torque_noise
-        J = rb["I_w"] + rb["m"] * rb["r"] ** 2 / 2  # a rolling wheel with its half robot
-        q_vel = _or(self.q_vel, (rb["r"] * tq / J) ** 2 * ts)
-        q_wheel = _or(self.q_wheel, (tq / J) ** 2 * ts)
         q_angle = _or(self.q_angle, step**2 / 12 / ts)
-        return np.array([self.q_pose] * 3 + [q_vel] * 3 + [q_wheel] * 2 + [q_angle] * 2
-                        + [self.q_mu, self.q_bias])
+        return np.array([self.q_pose] * 3 + [self.q_vel] * 3 + [self.q_wheel] * 2
+                        + [q_angle] * 2 + [self.q_mu, self.q_bias])
+
+    def s_tau(self, actuators: Any = None) -> NDArray[np.float64]:
+        """Variance of the torque disturbance per tick, per wheel [N^2 m^2]. NaN
+        ``torque_noise``: the actuator model's, but at least :data:`TORQUE_NOISE_FLOOR`
+        (a noise-free motor would leave the slip directions' covariance singular)."""
+        from slipwmr.world.params import Actuators
+
+        a = actuators or Actuators()
+        sd = _or(self.torque_noise, max(a.torque_noise, TORQUE_NOISE_FLOOR))
+        return np.full(2, sd**2)
 
     def p0(self, sensors: Any = None) -> NDArray[np.float64]:
         """Prior covariance (diagonal, column-major flattened); positive definite by the
@@ -302,8 +318,9 @@ def p_ekf(p_model: Mapping[str, float], mu_n: float, sensors: Any) -> NDArray[np
 
 
 #: up to this many RK4 steps per tick, the covariance follows the exact Jacobian of each
-#: step (``estimation_predict``); beyond, it is propagated once per tick by the implicit
-#: transition (``estimation_predict_implicit``) while the state takes the RK4 steps
+#: step (``estimation_predict``); beyond, it is propagated once per tick by the exact
+#: zero-order-hold transition of the linearisation (``estimation_predict_zoh``) while the
+#: state takes the RK4 steps
 #: (``estimation_step_state``): the cost of the Jacobian chain grows with the steps.
 RK4_COVARIANCE_MAX_STEPS = 4
 
@@ -312,42 +329,102 @@ RK4_COVARIANCE_MAX_STEPS = 4
 ENCODER_REPEAT_INFLATION = 1e12
 
 
-def predict_tick(x: Any, P: Any, u: Any, q: Any, p: Any, ts: float, steps: int,
-                 n_map: int = 0) -> tuple[Any, Any]:
-    """The filter's prediction over one tick of ``ts`` with ``steps`` RK4 steps.
+def predict_tick(x: Any, P: Any, u: Any, q: Any, s_tau: Any, p: Any, ts: float, steps: int,
+                 n_map: int = 0, mu_sigma: Any = 1.0) -> tuple[Any, Any]:
+    """The filter's prediction over one tick of ``ts`` with ``steps`` RK4 steps; ``s_tau``:
+    the torque disturbance's variance (held over the tick). ``mu_sigma`` (1 or 0, may be
+    symbolic): the friction direction by sigma points (:func:`tick_function`).
 
     ``n_map > 0``: the same on ``n_map`` columns at once (the trace's re-prediction).
     """
+    fn = tick_function(int(steps))
+    fn = fn.map(n_map) if n_map else fn
+    return fn(x, P, u, q, s_tau, p, ts, mu_sigma)
+
+
+#: sigma-point spread along the friction direction, in its standard deviations: the
+#: three-point Gauss-Hermite rule (exact for a cubic response to a Gaussian mu)
+MU_SIGMA_SPREAD = math.sqrt(3.0)
+
+
+@functools.cache
+def tick_function(steps: int) -> ca.Function:
+    """``(x, P, tau, q, s_tau, p, ts, mu_sigma) -> (x_pred, P_pred)``: one tick of the
+    prediction.
+
+    Up to :data:`RK4_COVARIANCE_MAX_STEPS` steps, ``estimation_predict`` per step (the
+    exact Jacobian of each RK4 step). Beyond, the state takes the steps of
+    ``estimation_step_state`` and the covariance the tick's exact zero-order-hold
+    transition ``estimation_predict_zoh``, linearised at the END of the tick (at the start
+    of a torque step from rest the slip is still 0, dF/dmu = 0 there, and mu's uncertainty
+    would never reach the slip it causes).
+
+    ``mu_sigma = 1`` (the second branch; a run-time switch, so both share one compiled
+    loop): the tyre force is bilinear in mu and the slip, and
+    over mu's prior (0.5 +- 0.25) the slip a torque step causes varies as 1/mu; linearised
+    at mu_hat, the first steps from rest overshot mu (0.50 -> 0.145 -> 0.219 +- 0.010 in
+    two ticks for a plant at 0.3) and claimed 8 sigma of certainty. So the direction of the
+    joint Gaussian along mu, ``l = P[:, mu] / sigma_mu``, is propagated by sigma points
+    ``x +- s l`` (``s`` = :data:`MU_SIGMA_SPREAD`, less if ``mu - s sigma_mu`` would fall
+    below 0.1 mu, at least 1) through the state's own RK4 steps: with ``a, c`` the
+    half-difference and the curvature of the three images, the predicted mean is
+    ``F(x) + c / s^2`` and that direction's covariance ``a a' / s^2 + c c' (s^2 - 1) / s^4``
+    (the unscented transform of one dimension); the rest, ``P - l l'``, goes through the
+    linearised transition. As ``sigma_mu -> 0`` this is the EKF.
+    """
+    x, P, u = ca.SX.sym("x", NX), ca.SX.sym("P", NX * NX), ca.SX.sym("tau", 2)
+    q, s_tau, ts = ca.SX.sym("q", NX), ca.SX.sym("s_tau", 2), ca.SX.sym("ts")
+    p = ca.SX.sym("p", gen.load("estimation_step_state").numel_in("p"))
+    sig = ca.SX.sym("mu_sigma")
+    ins, names = [x, P, u, q, s_tau, p, ts, sig], ["x", "P", "tau", "q", "s_tau", "p", "ts",
+                                                   "mu_sigma"]
     if steps <= RK4_COVARIANCE_MAX_STEPS:
         pred = gen.load("estimation_predict")
-        pred = pred.map(n_map) if n_map else pred
+        xn, Pn, C = x, P, ca.SX.zeros(NX * 2)
         for _ in range(steps):
-            x, P = pred(x, P, u, q, p, ts / steps)
-        return x, P
-    imp, st = gen.load("estimation_predict_implicit"), gen.load("estimation_step_state")
-    if n_map:
-        imp, st = imp.map(n_map), st.map(n_map)
-    for _ in range(steps):
-        x = st(x, u, p, ts / steps)
-    # the backward-Euler map x+ = x + ts f(x+) has the Jacobian (I - ts A(x+))^-1: A at the
-    # END of the tick (at the start of a torque step from rest the slip is still 0, dF/dmu
-    # = 0 there, and mu's uncertainty would never reach the slip it causes)
-    P = imp(x, P, u, q, p, ts)
-    return x, P
+            xn, Pn, C = pred(xn, Pn, C, u, q, s_tau, p, ts / steps)
+        return ca.Function("ekf_tick", ins, [xn, Pn], names, ["x_pred", "P_pred"])
+    zoh, st = gen.load("estimation_predict_zoh"), gen.load("estimation_step_state")
+
+    def run(z: Any) -> Any:
+        for _ in range(steps):
+            z = st(z, u, p, ts / steps)
+        return z
+
+    x0 = run(x)
+    Pm = ca.reshape(P, NX, NX)
+    var = Pm[I_MU, I_MU]
+    sd = ca.sqrt(ca.fmax(var, 1e-300))
+    l = Pm[:, I_MU] / sd
+    sp = ca.fmax(1.0, ca.fmin(MU_SIGMA_SPREAD, 0.9 * x[I_MU] / sd))
+    xa, xb = run(x + sp * l), run(x - sp * l)
+    a, c = (xa - xb) / 2, (xa + xb) / 2 - x0
+    cond = Pm - l @ l.T  # mu's row and column are 0: the rest, given mu
+    Pd = zoh(x0, ca.vec((cond + cond.T) / 2), u, q, s_tau, p, ts)
+    Pd = ca.reshape(Pd, NX, NX) + a @ a.T / sp**2 + c @ c.T * (sp**2 - 1) / sp**4
+    on = sig > 0.5
+    x_lin, P_lin = x0, zoh(x0, P, u, q, s_tau, p, ts)
+    return ca.Function("ekf_tick", ins,
+                       [ca.if_else(on, x0 + c / sp**2, x_lin),
+                        ca.if_else(on, ca.vec((Pd + Pd.T) / 2), P_lin)], names,
+                       ["x_pred", "P_pred"])
 
 
 def settled_prior(tn: EstimatorTuning, sensors: Any, x: NDArray[np.float64],
-                  p: NDArray[np.float64], ts: float) -> NDArray[np.float64]:
+                  p: NDArray[np.float64], ts: float,
+                  s_tau: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """The prior covariance settled through one tick of the model (column-major flat).
 
-    ``P0 <- M P0 M'``, ``M = (I - Ts A)^-1`` at the start state, torque 0, no process noise
-    (the emitted ``estimation_predict_implicit``): independent wheel-speed and body-speed
-    errors would be slip errors, which the stiff tyre removes in microseconds (9 N of tyre
-    force at rest for 0.01 rad/s); the settled prior keeps the rolling direction's variance
-    and squashes the slip directions to their quasi-steady size.
+    ``P0 <- Phi P0 Phi' + Gam diag(s_tau) Gam'`` at the start state, torque 0 (the emitted
+    ``estimation_predict_zoh``; ``s_tau`` default the tuning's with the default actuators):
+    independent wheel-speed and body-speed errors would be slip errors, which the stiff tyre
+    removes in microseconds (9 N of tyre force at rest for 0.01 rad/s); the settled prior
+    keeps the rolling direction's variance, and the slip directions keep what one tick of
+    the torque disturbance puts there.
     """
-    imp = gen.load("estimation_predict_implicit")
-    P = np.asarray(imp(x, tn.p0(sensors), [0.0, 0.0], np.zeros(NX), p, ts)).ravel()
+    zoh = gen.load("estimation_predict_zoh")
+    s = tn.s_tau() if s_tau is None else s_tau
+    P = np.asarray(zoh(x, tn.p0(sensors), [0.0, 0.0], np.zeros(NX), s, p, ts)).ravel()
     return P
 
 
@@ -392,11 +469,12 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     ne = NX + NX * NX + 3 + len(SENSORS) + 2
     xe, up = ca.SX.sym("xe", ne), ca.SX.sym("u_prev", 2)
     npe = pred.numel_in("p")
-    pe = ca.SX.sym("p_est", npe + NX + 1)
-    p, q, nm = pe[:npe], pe[npe:npe + NX], pe[npe + NX]
+    pe = ca.SX.sym("p_est", npe + NX + 4)
+    p, q = pe[:npe], pe[npe:npe + NX]
+    s_tau, nm, mu_sig = pe[npe + NX:npe + NX + 2], pe[npe + NX + 2], pe[npe + NX + 3]
     x, P = xe[:NX], xe[NX:NX + NX * NX]
     count = xe[NX + NX * NX]
-    x, P = predict_tick(x, P, up, q, p, ts, steps)
+    x, P = predict_tick(x, P, up, q, s_tau, p, ts, steps, mu_sigma=mu_sig)
     q_last = xe[NX + NX * NX + 1:NX + NX * NX + 3]
     qacc = q_last + ts * y[6:8]  # the encoder count [rad]
     nis_prev = xe[NX + NX * NX + 3:NX + NX * NX + 3 + len(SENSORS)]
@@ -435,8 +513,9 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     fn = ca.Function("estimator", [y, xe, up, pe],
                      [x[:8], ca.vertcat(x, P, count_next, qacc, *nis, q_used)],
                      ["y", "xe", "u_prev", "p_est"], ["xhat", "xe_next"])
-    pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(world.sensors, ts, p_model),
-                         [float(n_mocap)]])
+    pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(world.sensors, ts),
+                         tn.s_tau(world.actuators),
+                         [float(n_mocap), float(tn.mu_sigma_points)]])
     # the first tick predicts from t = -Ts: the prior is the start state one tick earlier
     # (pose and wheel angles moved back by the emitted process model's rates, torque 0)
     xs = np.concatenate([np.asarray(x_start, float)[:10], [tn.mu0, 0.0]])
@@ -444,7 +523,7 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     x0 = xs.copy()
     for i in (0, 1, 2, 8, 9):
         x0[i] -= ts * rate[i]
-    P0 = settled_prior(tn, world.sensors, xs, pv[:npe], ts)
+    P0 = settled_prior(tn, world.sensors, xs, pv[:npe], ts, tn.s_tau(world.actuators))
     if tn.prior_sample:  # the prior mean is the truth plus one draw from the prior
         x0 += prior_draw(tn, world.sensors, P0)
     # the encoder register before the first tick, as the sensors block quantised it
@@ -512,7 +591,9 @@ def trace(res: Any, mu_true: float, gyro_bias: float, block: Any, n_pred: int, t
     tau = xc[:, ia:ia + 2]
     npe = gen.load("estimation_predict").numel_in("p")
     p, q = block.params[:npe], block.params[npe:npe + NX]
-    xp, Pp = predict_tick(xpost.T, Ppost.T, tau.T, q, p, ts, n_pred, n_map=len(xc))
+    s_tau, mu_sigma = block.params[npe + NX:npe + NX + 2], block.params[npe + NX + 3]
+    xp, Pp = predict_tick(xpost.T, Ppost.T, tau.T, q, s_tau, p, ts, n_pred, n_map=len(xc),
+                          mu_sigma=float(mu_sigma))
     xhat = np.asarray(xp).T.copy()
     xhat[0] = xpost[0]
     Pf = np.asarray(Pp).T.copy()

@@ -104,29 +104,34 @@ def test_encoder_model_is_the_floored_count_less_half_a_count() -> None:
 
 
 def _python_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, q: np.ndarray, p: np.ndarray,
-                    dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """RK4 and its Jacobian chained by hand from the process model's Jacobian."""
+                    dt: float, C: np.ndarray | None = None, s_tau: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RK4 and its state and input Jacobians chained by hand from the process model's
+    Jacobian; the held torque disturbance (variance ``s_tau``, cross-covariance ``C``)."""
     f = gen.load("estimation_process")
     jac = f.jacobian()  # d xdot / d(x, u, p)
 
-    def fa(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def fa(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         v = np.asarray(f(z, u, p)).ravel()
-        J = np.asarray(jac(z, u, p, v)[0])
-        return v, J
+        J = jac(z, u, p, v)
+        return v, np.asarray(J[0]), np.asarray(J[1])
 
     n = len(x)
     eye = np.eye(n)
-    k1, A1 = fa(x)
-    k2, A2 = fa(x + dt / 2 * k1)
-    D2 = A2 @ (eye + dt / 2 * A1)
-    k3, A3 = fa(x + dt / 2 * k2)
-    D3 = A3 @ (eye + dt / 2 * D2)
-    k4, A4 = fa(x + dt * k3)
-    D4 = A4 @ (eye + dt * D3)
+    k1, A1, B1 = fa(x)
+    k2, A2, B2 = fa(x + dt / 2 * k1)
+    D2, E2 = A2 @ (eye + dt / 2 * A1), A2 @ (dt / 2 * B1) + B2
+    k3, A3, B3 = fa(x + dt / 2 * k2)
+    D3, E3 = A3 @ (eye + dt / 2 * D2), A3 @ (dt / 2 * E2) + B3
+    k4, A4, B4 = fa(x + dt * k3)
+    D4, E4 = A4 @ (eye + dt * D3), A4 @ (dt * E3) + B4
     xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     F = eye + dt / 6 * (A1 + 2 * D2 + 2 * D3 + D4)
-    Pn = F @ P @ F.T + np.diag(q) * dt
-    return xn, (Pn + Pn.T) / 2
+    G = dt / 6 * (B1 + 2 * E2 + 2 * E3 + E4)
+    C = np.zeros((n, 2)) if C is None else C
+    S_ = np.diag(np.zeros(2) if s_tau is None else s_tau)
+    Pn = F @ P @ F.T + F @ C @ G.T + G @ C.T @ F.T + G @ S_ @ G.T + np.diag(q) * dt
+    return xn, (Pn + Pn.T) / 2, F @ C + G @ S_
 
 
 def _random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -141,11 +146,36 @@ def test_emitted_predict_matches_the_python_loop_to_1e_12() -> None:
         x, u, p = _point(rng)
         P = _random_spd(rng, DE.NX)
         q = rng.uniform(0, 1e-2, DE.NX)
-        xe, Pe = pred(x, P.ravel(order="F"), u, q, p, 1e-3)
-        xw, Pw = _python_predict(x, P, u, q, p, 1e-3)
+        C = rng.normal(size=(DE.NX, 2)) * 1e-3
+        s_tau = rng.uniform(0, 1e-3, 2)
+        xe, Pe, Ce = pred(x, P.ravel(order="F"), C.ravel(order="F"), u, q, s_tau, p, 1e-3)
+        xw, Pw, Cw = _python_predict(x, P, u, q, p, 1e-3, C, s_tau)
         np.testing.assert_allclose(np.asarray(xe).ravel(), xw, rtol=0, atol=1e-12)
         np.testing.assert_allclose(np.asarray(Pe).reshape(DE.NX, DE.NX, order="F"), Pw,
                                    rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(Ce).reshape(DE.NX, 2, order="F"), Cw,
+                                   rtol=0, atol=1e-12)
+
+
+def test_held_disturbance_over_several_steps_is_the_tick_maps_input_jacobian() -> None:
+    """Two RK4 steps with the cross-covariance ``C`` give ``G2 S G2'`` with ``G2`` the input
+    Jacobian of the two-step map (the disturbance is one constant over the tick), not the
+    sum of two independent steps' ``G S G'``."""
+    pred = gen.load("estimation_predict")
+    st = gen.load("estimation_step_state")
+    x, u, p = _point(np.random.default_rng(3))
+    s_tau = np.array([1e-4, 4e-4])
+    P0 = np.zeros(DE.NX * DE.NX)
+    xa, Pa, Ca = pred(x, P0, np.zeros(2 * DE.NX), u, np.zeros(DE.NX), s_tau, p, 5e-4)
+    _, Pb, _ = pred(xa, Pa, Ca, u, np.zeros(DE.NX), s_tau, p, 5e-4)
+    import casadi as ca
+
+    us = ca.SX.sym("u", 2)
+    two = st(st(x, us, p, 5e-4), us, p, 5e-4)
+    G2 = np.asarray(ca.Function("g", [us], [ca.jacobian(two, us)])(u))
+    want = G2 @ np.diag(s_tau) @ G2.T
+    got = np.asarray(Pb).reshape(DE.NX, DE.NX, order="F")
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-14)
 
 
 @pytest.mark.parametrize("sensor", ["encoder", "gyro", "accel", "pose"])
@@ -176,9 +206,24 @@ def test_emitted_joseph_update_matches_the_python_loop(sensor: str) -> None:
         assert np.trace(Pu) < np.trace(P)
 
 
-def test_implicit_covariance_and_state_step_match_numpy() -> None:
-    """The stiff prediction: ``P+ = M P M' + Q dt``, ``M = (I - dt A)^-1``; RK4 of the state."""
-    imp, st = gen.load("estimation_predict_implicit"), gen.load("estimation_step_state")
+def _expm_taylor(X: np.ndarray, squarings: int = 20, terms: int = 30) -> np.ndarray:
+    """A second, independent matrix exponential: Taylor series after scaling by
+    ``2^-squarings``, squared back (numpy only)."""
+    Y = X / 2.0**squarings
+    E_, term = np.eye(len(X)), np.eye(len(X))
+    for k in range(1, terms):
+        term = term @ Y / k
+        E_ = E_ + term
+    for _ in range(squarings):
+        E_ = E_ @ E_
+    return E_
+
+
+def test_zoh_covariance_and_state_step_match_numpy() -> None:
+    """The tick's covariance: ``P+ = Phi P Phi' + Gam S Gam' + Q dt`` with ``[[Phi, Gam],
+    [0, I]] = exp([[A, B], [0, 0]] dt)`` (Van Loan); the emitted Pade exponential against a
+    Taylor series; RK4 of the state against the numpy chain."""
+    zoh, st = gen.load("estimation_predict_zoh"), gen.load("estimation_step_state")
     f = gen.load("estimation_process")
     jac = f.jacobian()
     rng = np.random.default_rng(11)
@@ -186,20 +231,56 @@ def test_implicit_covariance_and_state_step_match_numpy() -> None:
         x, u, p = _point(rng)
         P = _random_spd(rng, DE.NX)
         q = rng.uniform(0, 1e-2, DE.NX)
+        s_tau = rng.uniform(0, 1e-3, 2)
         dt = 1e-3
-        A = np.asarray(jac(x, u, p, f(x, u, p))[0])
-        M = np.linalg.inv(np.eye(DE.NX) - dt * A)
-        want = M @ P @ M.T + np.diag(q) * dt
-        got = np.asarray(imp(x, P.ravel(order="F"), u, q, p, dt)).reshape(DE.NX, DE.NX,
-                                                                          order="F")
-        np.testing.assert_allclose(got, (want + want.T) / 2, rtol=1e-10, atol=1e-12)
-        xw, _ = _python_predict(x, P, u, q, p, dt)
+        J = jac(x, u, p, f(x, u, p))
+        A, B = np.asarray(J[0]), np.asarray(J[1])
+        X = np.zeros((DE.NX + 2, DE.NX + 2))
+        X[:DE.NX, :DE.NX], X[:DE.NX, DE.NX:] = A * dt, B * dt
+        Ex = _expm_taylor(X)
+        Phi, Gam = Ex[:DE.NX, :DE.NX], Ex[:DE.NX, DE.NX:]
+        want = Phi @ P @ Phi.T + Gam @ np.diag(s_tau) @ Gam.T + np.diag(q) * dt
+        got = np.asarray(zoh(x, P.ravel(order="F"), u, q, s_tau, p, dt)).reshape(
+            DE.NX, DE.NX, order="F")
+        np.testing.assert_allclose(got, (want + want.T) / 2, rtol=1e-9, atol=1e-12)
+        xw, _, _ = _python_predict(x, P, u, q, p, dt)
         np.testing.assert_allclose(np.asarray(st(x, u, p, dt)).ravel(), xw, rtol=0, atol=1e-12)
+
+
+def test_zoh_transition_is_the_tick_maps_jacobian_where_backward_euler_is_not() -> None:
+    """At a turning state (wheel-spin mode at ``|lambda| Ts`` about 1) the exact transition
+    is the AD Jacobian of the state's own map over the tick (many RK4 steps), to the
+    linearisation's error; backward Euler's ``dt M B`` is off by 10 % (why it was
+    replaced)."""
+    import casadi as ca
+
+    zoh, st = gen.load("estimation_predict_zoh"), gen.load("estimation_step_state")
+    f = gen.load("estimation_process")
+    x, u, p = _point(np.random.default_rng(5))
+    x[4:6], x[6:8] = 2.0, 20.3  # rolling at 2 m/s with a little slip
+    dt, n = 1e-3, 100
+    xs, us = ca.SX.sym("x", DE.NX), ca.SX.sym("u", 2)
+    z = xs
+    for _ in range(n):
+        z = st(z, us, p, dt / n)
+    G = np.asarray(ca.Function("g", [xs, us], [ca.jacobian(z, us)])(x, u))
+    s_tau = np.array([1.0, 0.0])  # one wheel's disturbance: P+ = Gam e1 e1' Gam'
+    Pg = np.asarray(zoh(x, np.zeros(DE.NX**2), u, np.zeros(DE.NX), s_tau, p, dt)).reshape(
+        DE.NX, DE.NX, order="F")
+    gam = np.sqrt(np.diag(Pg))
+    i = 6  # the wheel's spin rate
+    err_zoh = abs(gam[i] / abs(G[i, 0]) - 1)
+    jac = f.jacobian()
+    J = jac(x, u, p, f(x, u, p))
+    A, B = np.asarray(J[0]), np.asarray(J[1])
+    be = dt * np.linalg.solve(np.eye(DE.NX) - dt * A, B)
+    err_be = abs(abs(be[i, 0]) / abs(G[i, 0]) - 1)
+    assert err_be > 0.05 and err_zoh < err_be / 3, (err_zoh, err_be)
 
 
 def test_filter_step_is_in_the_c_bundle() -> None:
     header = (ROOT / "generated" / "c" / "slipwmr_generated.h").read_text()
-    for name in ("estimation_predict", "estimation_predict_implicit", "estimation_step_state",
+    for name in ("estimation_predict", "estimation_predict_zoh", "estimation_step_state",
                  *(f"estimation_update_{s}" for s in E.SENSORS)):
         assert f"int {name}(" in header, name
     # (the whole bundle compiles with -std=c99 -Wall -Wextra -Werror: tests/test_c_bundle.py)
@@ -224,20 +305,23 @@ def test_wilson_hilferty_quantiles_against_tables() -> None:
         E.chi2_ppf(1.2, 3)
 
 
-def test_tuning_defaults_come_from_the_sensor_models() -> None:
-    from slipwmr.world.params import Sensors
+def test_tuning_defaults_come_from_the_sensor_and_actuator_models() -> None:
+    from slipwmr.world.params import Actuators, Sensors
 
     s = Sensors()
     r = E.EstimatorTuning().r(s, 1e-3)
     step = 2 * math.pi / s.encoder_cpr
     assert r["encoder"][0] == pytest.approx(step**2 / 12)  # the count, not a speed
     tn = E.EstimatorTuning()
-    q = tn.q(s, 1e-3, {"m": 17.0, "r": 0.095, "I_w": 0.0023})
-    J = 0.0023 + 17.0 * 0.095**2 / 2
-    tq = tn.torque_noise
-    assert q[6] == pytest.approx((tq / J) ** 2 * 1e-3)  # torque_noise on a rolling wheel
-    assert q[4] == pytest.approx((0.095 * tq / J) ** 2 * 1e-3)
-    assert q[0] == 0.0 and q[8] == 0.0
+    q = tn.q(s, 1e-3)
+    assert q[0] == 0.0 and q[4] == 0.0 and q[6] == 0.0 and q[8] == 0.0  # no diagonal margin
+    a = Actuators()
+    assert tn.s_tau(a) == pytest.approx(np.full(2, a.torque_noise**2))  # the plant's
+    quiet = Actuators(torque_noise=0.0)
+    assert tn.s_tau(quiet) == pytest.approx(np.full(2, E.TORQUE_NOISE_FLOOR**2))
+    from dataclasses import replace
+
+    assert replace(tn, torque_noise=0.0).s_tau(a) == pytest.approx(np.zeros(2))  # as given
     assert r["gyro"][0] == pytest.approx(s.gyro_noise**2)
     assert r["accel"][0] == pytest.approx(s.acc_noise**2 + s.acc_bias**2)
     assert r["pose"][2] == pytest.approx(s.mocap_heading_noise**2)

@@ -88,22 +88,23 @@ def _regulation_filter_setup(tn: E.EstimatorTuning) -> tuple[object, dict, objec
 
 
 def test_a_torque_step_from_rest_carries_the_friction_uncertainty_into_the_slip() -> None:
-    """The implicit transition is linearised at the END of the tick: at its start (rest)
+    """The tick's transition is linearised at the END of the tick: at its start (rest)
     the slip and so dF/dmu are 0, and mu's uncertainty would not reach the slip it causes
     (measured: regulation ANEES 162 -> 7.9 over 10 runs, README)."""
     from slipwmr import generated as gen
 
     tn = E.EstimatorTuning()
     w, p_model, _ = _regulation_filter_setup(tn)
-    p, q = E.p_ekf(p_model, tn.mu0, w.sensors), tn.q(w.sensors, 1e-3, p_model)
+    p, q = E.p_ekf(p_model, tn.mu0, w.sensors), tn.q(w.sensors, 1e-3)
+    s_tau = tn.s_tau(w.actuators)
     x = np.array([0.0] * 10 + [tn.mu0, 0.0])
-    P0 = E.settled_prior(tn, w.sensors, x, p, 1e-3)
+    P0 = E.settled_prior(tn, w.sensors, x, p, 1e-3, s_tau)
     tau = np.array([-0.5, -0.5])
-    _, Pp = E.predict_tick(x, P0, tau, q, p, 1e-3, 56)
+    _, Pp = E.predict_tick(x, P0, tau, q, s_tau, p, 1e-3, 56)
     P = np.asarray(Pp).reshape(E.NX, E.NX, order="F")
     corr = P[6, E.I_MU] / np.sqrt(P[6, 6] * P[E.I_MU, E.I_MU])
     assert abs(corr) > 0.1  # measured 0.18
-    start = np.asarray(gen.load("estimation_predict_implicit")(x, P0, tau, q, p, 1e-3))
+    start = np.asarray(gen.load("estimation_predict_zoh")(x, P0, tau, q, s_tau, p, 1e-3))
     assert start.reshape(E.NX, E.NX, order="F")[6, E.I_MU] == 0.0  # the old linearisation
 
 
@@ -117,7 +118,9 @@ def test_a_repeated_encoder_count_is_not_a_new_reading() -> None:
     i_nis = E.NX + E.NX * E.NX + 3  # the encoder NIS
     var = {}
     for rep in (0, 1):
-        tn = replace(E.EstimatorTuning(), encoder_repeats=rep, prior_sample=0)
+        # a quiet motor (torque_noise 1e-6 N m): the angle variance is the encoders' alone
+        tn = replace(E.EstimatorTuning(), encoder_repeats=rep, prior_sample=0,
+                     torque_noise=1e-6)
         w, p_model, _ = _regulation_filter_setup(tn)
         blk = E.ekf_block(w, p_model, tn.mu0, 10, np.zeros(10), 56, tn)
         xe, out = blk.state0.copy(), []
@@ -128,3 +131,42 @@ def test_a_repeated_encoder_count_is_not_a_new_reading() -> None:
         assert np.isfinite(xe[i_nis]) and xe[i_nis] >= 0.0
     assert np.all(var[0] >= 0.99 * var[0][0])  # the first count is used, the repeats not
     assert var[1][-1] < 0.2 * var[1][0]  # each repeat counted as new: overconfident
+
+
+def test_the_friction_sigma_points_reduce_to_the_ekf_when_mu_is_known() -> None:
+    """``tick_function(steps, mu_sigma=True)``: as mu's variance goes to 0 the sigma points
+    collapse onto the mean and the prediction is the linearised one."""
+    from dataclasses import replace
+
+    tn = E.EstimatorTuning()
+    w, p_model, _ = _regulation_filter_setup(tn)
+    p, q, s_tau = E.p_ekf(p_model, tn.mu0, w.sensors), tn.q(w.sensors, 1e-3), tn.s_tau()
+    x = np.array([0.1, -0.2, 0.3, 0.001, 0.4, 0.35, 4.2, 3.7, 1.0, 2.0, 0.4, 0.0])
+    P = np.asarray(replace(tn, mu0_std=1e-7).p0(w.sensors))
+    tau = np.array([0.3, -0.2])
+    xs, Ps = E.predict_tick(x, P, tau, q, s_tau, p, 1e-3, 56, mu_sigma=True)
+    xl, Pl = E.predict_tick(x, P, tau, q, s_tau, p, 1e-3, 56, mu_sigma=False)
+    np.testing.assert_allclose(np.asarray(xs).ravel(), np.asarray(xl).ravel(), atol=1e-12)
+    Pl_, Ps_ = np.asarray(Pl).ravel(), np.asarray(Ps).ravel()
+    assert np.max(np.abs(Ps_ - Pl_)) < 1e-6 * np.max(np.abs(Pl_))
+
+
+def test_a_torque_step_from_rest_does_not_overshoot_mu_into_false_certainty() -> None:
+    """The first torque steps from rest, 2^21-count encoders, seed 1 (measured): linearised
+    at mu_hat, mu went 0.50 -> 0.145 -> 0.219 +- 0.010 in two ticks for a plant at 0.3 (8
+    sigma off); with the friction direction by sigma points it is within 3 sigma."""
+    from dataclasses import replace
+
+    from slipwmr.world import run as W
+
+    cfg = W.RobotRegulation(t_final=0.1)  # rows every 0.1 s
+    cfg = replace(cfg, world=replace(cfg.world, sensors=replace(cfg.world.sensors,
+                                                                encoder_cpr=2.0**21)))
+    z = {}
+    for sig in (1, 0):
+        tn = replace(E.EstimatorTuning(), mu_sigma_points=sig)
+        _, tr = E.simulate_regulation("corrected", seed=1, robot_cfg=cfg, tuning=tn)
+        late = tr.t >= 0.05  # after the first torque step (t = 11 ms)
+        z[sig] = np.abs(tr.xhat[late, E.I_MU] - 0.3) / np.sqrt(tr.P[late, E.I_MU, E.I_MU])
+    assert np.max(z[1]) < 3.0  # measured 1.3
+    assert np.max(z[0]) > 5.0  # the linearised prediction (why the sigma points): 6.1

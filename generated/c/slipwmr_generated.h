@@ -2375,7 +2375,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
 /* estimation_predict: EKF prediction (ours): one RK4 step of ``estimation_process`` and its covariance.
  *   paper equations: 1b, 2, 6, 10, 11
  *   derived by derive.estimation.build_predict (derive/); Do NOT modify by hand: run `make derive`.
- *   notes: ours: RK4 step + covariance by algorithmic differentiation (ca.jacobian)
+ *   notes: ours: RK4 step + covariance (with the held torque disturbance's cross-covariance) by algorithmic differentiation (ca.jacobian)
  *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: estimate: axle centre P_o x
  *     [1] y0 [m]: estimate: axle centre P_o y
@@ -2534,10 +2534,35 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [141] P_9_11 [rad*rad/s]: covariance entry: P_9_11
  *     [142] P_10_11 [1*rad/s]: covariance entry: P_10_11
  *     [143] P_11_11 [rad/s*rad/s]: covariance entry: P_11_11
- *   input 2 'tau' (2 entries; arg[2]):
+ *   input 2 'C' (24 entries; arg[2]):
+ *     [0] C_0_0 [m*N*m]: C of estimation_predict: C_0_0
+ *     [1] C_1_0 [m*N*m]: C of estimation_predict: C_1_0
+ *     [2] C_2_0 [rad*N*m]: C of estimation_predict: C_2_0
+ *     [3] C_3_0 [m/s*N*m]: C of estimation_predict: C_3_0
+ *     [4] C_4_0 [m/s*N*m]: C of estimation_predict: C_4_0
+ *     [5] C_5_0 [m/s*N*m]: C of estimation_predict: C_5_0
+ *     [6] C_6_0 [rad/s*N*m]: C of estimation_predict: C_6_0
+ *     [7] C_7_0 [rad/s*N*m]: C of estimation_predict: C_7_0
+ *     [8] C_8_0 [rad*N*m]: C of estimation_predict: C_8_0
+ *     [9] C_9_0 [rad*N*m]: C of estimation_predict: C_9_0
+ *     [10] C_10_0 [N*m]: C of estimation_predict: C_10_0
+ *     [11] C_11_0 [rad/s*N*m]: C of estimation_predict: C_11_0
+ *     [12] C_0_1 [m*N*m]: C of estimation_predict: C_0_1
+ *     [13] C_1_1 [m*N*m]: C of estimation_predict: C_1_1
+ *     [14] C_2_1 [rad*N*m]: C of estimation_predict: C_2_1
+ *     [15] C_3_1 [m/s*N*m]: C of estimation_predict: C_3_1
+ *     [16] C_4_1 [m/s*N*m]: C of estimation_predict: C_4_1
+ *     [17] C_5_1 [m/s*N*m]: C of estimation_predict: C_5_1
+ *     [18] C_6_1 [rad/s*N*m]: C of estimation_predict: C_6_1
+ *     [19] C_7_1 [rad/s*N*m]: C of estimation_predict: C_7_1
+ *     [20] C_8_1 [rad*N*m]: C of estimation_predict: C_8_1
+ *     [21] C_9_1 [rad*N*m]: C of estimation_predict: C_9_1
+ *     [22] C_10_1 [N*m]: C of estimation_predict: C_10_1
+ *     [23] C_11_1 [rad/s*N*m]: C of estimation_predict: C_11_1
+ *   input 3 'tau' (2 entries; arg[3]):
  *     [0] tau1 [N*m]: applied motor torque: wheel 1 drive torque (Wheel 1 is the right wheel)
  *     [1] tau2 [N*m]: applied motor torque: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
- *   input 3 'q' (12 entries; arg[3]):
+ *   input 4 'q' (12 entries; arg[4]):
  *     [0] q_x0 [(m)^2*s]: process noise variance of: axle centre P_o x
  *     [1] q_y0 [(m)^2*s]: process noise variance of: axle centre P_o y
  *     [2] q_phi [(rad)^2*s]: process noise variance of: heading (yaw), counter-clockwise from world x
@@ -2550,7 +2575,10 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [9] q_th2 [(rad)^2*s]: process noise variance of: wheel 2 angle
  *     [10] q_mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
  *     [11] q_b_g [(rad/s)^2*s]: process noise variance of: gyro bias
- *   input 4 'p' (19 entries; arg[4]):
+ *   input 5 's_tau' (2 entries; arg[5]):
+ *     [0] s_tau1 [(N*m)^2]: s_tau of estimation_predict: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] s_tau2 [(N*m)^2]: s_tau of estimation_predict: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 6 'p' (19 entries; arg[6]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -2570,7 +2598,7 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
  *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
  *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
- *   input 5 'dt' (1 entries; arg[5]):
+ *   input 7 'dt' (1 entries; arg[7]):
  *     [0] dt [s]: estimator period [s]: dt
  *   output 0 'x_pred' (12 entries; res[0]):
  *     [0] x0 [m]: predicted estimate: axle centre P_o x
@@ -2730,6 +2758,31 @@ int turning_tyre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  *     [141] P_9_11 [rad*rad/s]: predicted covariance entry: P_9_11
  *     [142] P_10_11 [1*rad/s]: predicted covariance entry: P_10_11
  *     [143] P_11_11 [rad/s*rad/s]: predicted covariance entry: P_11_11
+ *   output 2 'C_pred' (24 entries; res[2]):
+ *     [0] C_0_0 [m*N*m]: C_pred of estimation_predict: C_0_0
+ *     [1] C_1_0 [m*N*m]: C_pred of estimation_predict: C_1_0
+ *     [2] C_2_0 [rad*N*m]: C_pred of estimation_predict: C_2_0
+ *     [3] C_3_0 [m/s*N*m]: C_pred of estimation_predict: C_3_0
+ *     [4] C_4_0 [m/s*N*m]: C_pred of estimation_predict: C_4_0
+ *     [5] C_5_0 [m/s*N*m]: C_pred of estimation_predict: C_5_0
+ *     [6] C_6_0 [rad/s*N*m]: C_pred of estimation_predict: C_6_0
+ *     [7] C_7_0 [rad/s*N*m]: C_pred of estimation_predict: C_7_0
+ *     [8] C_8_0 [rad*N*m]: C_pred of estimation_predict: C_8_0
+ *     [9] C_9_0 [rad*N*m]: C_pred of estimation_predict: C_9_0
+ *     [10] C_10_0 [N*m]: C_pred of estimation_predict: C_10_0
+ *     [11] C_11_0 [rad/s*N*m]: C_pred of estimation_predict: C_11_0
+ *     [12] C_0_1 [m*N*m]: C_pred of estimation_predict: C_0_1
+ *     [13] C_1_1 [m*N*m]: C_pred of estimation_predict: C_1_1
+ *     [14] C_2_1 [rad*N*m]: C_pred of estimation_predict: C_2_1
+ *     [15] C_3_1 [m/s*N*m]: C_pred of estimation_predict: C_3_1
+ *     [16] C_4_1 [m/s*N*m]: C_pred of estimation_predict: C_4_1
+ *     [17] C_5_1 [m/s*N*m]: C_pred of estimation_predict: C_5_1
+ *     [18] C_6_1 [rad/s*N*m]: C_pred of estimation_predict: C_6_1
+ *     [19] C_7_1 [rad/s*N*m]: C_pred of estimation_predict: C_7_1
+ *     [20] C_8_1 [rad*N*m]: C_pred of estimation_predict: C_8_1
+ *     [21] C_9_1 [rad*N*m]: C_pred of estimation_predict: C_9_1
+ *     [22] C_10_1 [N*m]: C_pred of estimation_predict: C_10_1
+ *     [23] C_11_1 [rad/s*N*m]: C_pred of estimation_predict: C_11_1
  */
 int estimation_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int estimation_predict_checkout(void);
@@ -2745,14 +2798,14 @@ const casadi_int* estimation_predict_sparsity_in(casadi_int i);
 const casadi_int* estimation_predict_sparsity_out(casadi_int i);
 int estimation_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define estimation_predict_SZ_ARG 6
-#define estimation_predict_SZ_RES 2
+#define estimation_predict_SZ_ARG 8
+#define estimation_predict_SZ_RES 3
 #define estimation_predict_SZ_IW 0
 #define estimation_predict_SZ_W 0
-/* estimation_predict_implicit: Covariance over one tick by the linearly implicit (backward Euler) transition (ours).
+/* estimation_predict_zoh: Covariance over one tick by the exact transition of the linearisation (ours).
  *   paper equations: 1b, 2, 6, 10, 11
- *   derived by derive.estimation.build_predict_implicit (derive/); Do NOT modify by hand: run `make derive`.
- *   notes: ours: covariance by the backward-Euler transition (I - dt A)^-1, A by ca.jacobian
+ *   derived by derive.estimation.build_predict_zoh (derive/); Do NOT modify by hand: run `make derive`.
+ *   notes: ours: covariance by the exact zero-order-hold transition of the linearisation (Pade scaling and squaring of [[A, B], [0, 0]] dt); A, B by ca.jacobian
  *   input 0 'x' (12 entries; arg[0]):
  *     [0] x0 [m]: estimate: axle centre P_o x
  *     [1] y0 [m]: estimate: axle centre P_o y
@@ -2927,7 +2980,10 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [9] q_th2 [(rad)^2*s]: process noise variance of: wheel 2 angle
  *     [10] q_mu_e [1/s]: process noise variance of: (ours) friction coefficient as an estimated EKF state
  *     [11] q_b_g [(rad/s)^2*s]: process noise variance of: gyro bias
- *   input 4 'p' (19 entries; arg[4]):
+ *   input 4 's_tau' (2 entries; arg[4]):
+ *     [0] s_tau1 [(N*m)^2]: s_tau of estimation_predict_zoh: wheel 1 drive torque (Wheel 1 is the right wheel)
+ *     [1] s_tau2 [(N*m)^2]: s_tau of estimation_predict_zoh: wheel 2 drive torque (wheel 2 is the left wheel; Wheel 1 is the right wheel)
+ *   input 5 'p' (19 entries; arg[5]):
  *     [0] m [kg]: plant parameter: robot mass
  *     [1] I [kg*m^2]: plant parameter: robot yaw inertia about P_c (I_rz in Sec. 4.1)
  *     [2] I_w [kg*m^2]: plant parameter: wheel spin inertia about its axle (I_wy in Sec. 4.1)
@@ -2947,7 +3003,7 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [16] mx [m]: plant parameter: IMU position ahead of P_o (body x)
  *     [17] my [m]: plant parameter: IMU position left of P_o (body y)
  *     [18] cpr [1]: plant parameter: encoder counts per wheel revolution
- *   input 5 'dt' (1 entries; arg[5]):
+ *   input 6 'dt' (1 entries; arg[6]):
  *     [0] dt [s]: estimator period [s]: dt
  *   output 0 'P_pred' (144 entries; res[0]):
  *     [0] P_0_0 [m*m]: predicted covariance entry: P_0_0
@@ -3095,24 +3151,24 @@ int estimation_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  *     [142] P_10_11 [1*rad/s]: predicted covariance entry: P_10_11
  *     [143] P_11_11 [rad/s*rad/s]: predicted covariance entry: P_11_11
  */
-int estimation_predict_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int estimation_predict_implicit_checkout(void);
-void estimation_predict_implicit_release(int mem);
-void estimation_predict_implicit_incref(void);
-void estimation_predict_implicit_decref(void);
-casadi_int estimation_predict_implicit_n_in(void);
-casadi_int estimation_predict_implicit_n_out(void);
-casadi_real estimation_predict_implicit_default_in(casadi_int i);
-const char* estimation_predict_implicit_name_in(casadi_int i);
-const char* estimation_predict_implicit_name_out(casadi_int i);
-const casadi_int* estimation_predict_implicit_sparsity_in(casadi_int i);
-const casadi_int* estimation_predict_implicit_sparsity_out(casadi_int i);
-int estimation_predict_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int estimation_predict_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define estimation_predict_implicit_SZ_ARG 6
-#define estimation_predict_implicit_SZ_RES 1
-#define estimation_predict_implicit_SZ_IW 0
-#define estimation_predict_implicit_SZ_W 0
+int estimation_predict_zoh(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int estimation_predict_zoh_checkout(void);
+void estimation_predict_zoh_release(int mem);
+void estimation_predict_zoh_incref(void);
+void estimation_predict_zoh_decref(void);
+casadi_int estimation_predict_zoh_n_in(void);
+casadi_int estimation_predict_zoh_n_out(void);
+casadi_real estimation_predict_zoh_default_in(casadi_int i);
+const char* estimation_predict_zoh_name_in(casadi_int i);
+const char* estimation_predict_zoh_name_out(casadi_int i);
+const casadi_int* estimation_predict_zoh_sparsity_in(casadi_int i);
+const casadi_int* estimation_predict_zoh_sparsity_out(casadi_int i);
+int estimation_predict_zoh_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int estimation_predict_zoh_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define estimation_predict_zoh_SZ_ARG 7
+#define estimation_predict_zoh_SZ_RES 1
+#define estimation_predict_zoh_SZ_IW 0
+#define estimation_predict_zoh_SZ_W 0
 /* estimation_step_state: One RK4 step of the state only (ours): ``x+ = RK4(x, tau, dt)`` of the process model.
  *   paper equations: 1b, 2, 6, 10, 11
  *   derived by derive.estimation.build_step_state (derive/); Do NOT modify by hand: run `make derive`.
