@@ -90,12 +90,13 @@ class EstimatorTuning:
             speed information of a moving wheel, regulation ANEES 4.6 on 10 runs, encoder NIS
             1.06 of 2: the repeated count is handled by ``encoder_repeats`` instead).
         q_mu: friction random-walk density [1/s]. The robot world's friction is constant,
-            so the model is 0; 1e-10 is a floor (drift 1e-4 over 100 s) that keeps mu's
-            variance from collapsing below what the linearisation supports: at 0, mu's std
-            reaches 1e-6 within 10 s of turning and the filter turns overconfident in the
-            mu-slip cross terms (10-run turning ANEES 14.3); at 1e-4 (the earlier default,
-            a surface changing by 0.1 over 100 s) it is underconfident (9.7; README).
-            Raise it for a surface that changes.
+            so the model is 0; 1e-10 is a floor (a drift of 1e-4 over 100 s) that keeps mu's
+            variance from collapsing. 10-run turning ANEES (with the sigma points): 0 ->
+            13.6, 1e-12 -> 11.7, 1e-11 -> 11.2, 1e-10 -> 10.8; but at ``[actuators]
+            torque_noise`` 0.03 N m, 1e-12 -> 22.2 (overconfident in the mu-slip cross
+            terms) against 13.3 at 1e-10; regulation 12.9 at both. 1e-10 is the smallest
+            floor that stayed inside the band at every noise level tried (README). Raise it
+            for a surface that changes.
         q_bias: gyro-bias random-walk density [(rad/s)^2/s].
         r_encoder: count (angle) variance [rad^2]; NaN: ``step^2 / 12``.
         r_gyro: gyro variance; NaN: ``gyro_noise^2``.
@@ -399,14 +400,15 @@ def tick_function(steps: int) -> ca.Function:
     sp = ca.fmax(1.0, ca.fmin(MU_SIGMA_SPREAD, 0.9 * x[I_MU] / sd))
     xa, xb = run(x + sp * l), run(x - sp * l)
     a, c = (xa - xb) / 2, (xa + xb) / 2 - x0
-    cond = Pm - l @ l.T  # mu's row and column are 0: the rest, given mu
-    Pd = zoh(x0, ca.vec((cond + cond.T) / 2), u, q, s_tau, p, ts)
-    Pd = ca.reshape(Pd, NX, NX) + a @ a.T / sp**2 + c @ c.T * (sp**2 - 1) / sp**4
     on = sig > 0.5
-    x_lin, P_lin = x0, zoh(x0, P, u, q, s_tau, p, ts)
-    return ca.Function("ekf_tick", ins,
-                       [ca.if_else(on, x0 + c / sp**2, x_lin),
-                        ca.if_else(on, ca.vec((Pd + Pd.T) / 2), P_lin)], names,
+    cond = Pm - l @ l.T  # mu's row and column are 0: the rest, given mu
+    # one transition for both branches (SX evaluates both sides of an if_else)
+    Pz = ca.reshape(zoh(x0, ca.if_else(on, ca.vec((cond + cond.T) / 2), P), u, q, s_tau, p,
+                        ts), NX, NX)
+    Pd = Pz + ca.if_else(on, a @ a.T / sp**2 + c @ c.T * (sp**2 - 1) / sp**4,
+                         ca.SX.zeros(NX, NX))
+    return ca.Function("ekf_tick", ins, [ca.if_else(on, x0 + c / sp**2, x0),
+                                         ca.vec((Pd + Pd.T) / 2)], names,
                        ["x_pred", "P_pred"])
 
 
