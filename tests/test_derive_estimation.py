@@ -333,7 +333,7 @@ def test_tuning_defaults_come_from_the_sensor_and_actuator_models() -> None:
     ("nis_bound", 0.0, "nis_bound"), ("q_vel", float("inf"), "q_vel"),
     ("torque_noise", -1e-3, "torque_noise"), ("q_wheel", True, "q_wheel"),
     ("p0_cov", [[1.0, 2.0], [2.0, 1.0]], "p0_cov"), ("sensors", "gyro", "sensors"),
-    ("encoder_repeats", 2, "encoder_repeats")])
+    ("encoder_repeats", 2, "encoder_repeats"), ("mu_sigma_points", 2, "mu_sigma_points")])
 def test_bad_tuning_is_refused_naming_it(key: str, value: object, word: str) -> None:
     with pytest.raises(InvalidParameterError, match=word):
         E.tuning_from_dict({key: value})

@@ -187,6 +187,11 @@ def test_servo_drive_saturates_the_torque() -> None:
     assert np.max(np.abs(tau)) == pytest.approx(1e-3)
 
 
+def test_a_negative_torque_noise_is_refused_naming_it() -> None:
+    with pytest.raises(InvalidParameterError, match="actuators.torque_noise"):
+        Actuators(torque_noise=-0.01)
+
+
 def test_the_plant_receives_the_motor_torque_plus_its_disturbance() -> None:
     """``actuators.torque_noise``: the plant's torque is the reported (saturated, lagged)
     torque plus white noise of that std from the seed's second stream; the sensors' noise
