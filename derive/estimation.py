@@ -266,7 +266,7 @@ def build_predict_zoh(funcs: dict[str, Any]) -> ca.Function:
     finite. The test is relative: on a stable tyre both maps carry the same rolling coupling
     (a body-speed error becomes ``1/r`` = 10.5 times a wheel-speed error), so an absolute
     bound of 10 on ``||Phi||_1`` sent the regulation filter to backward Euler on most ticks
-    (10-run ANEES 15.2 against 13.3).
+    (10-run ANEES 15.2; 12.95 with the relative test).
     """
     f = funcs["estimation_process"]
     x, P, u = ca.SX.sym("x", NX), ca.SX.sym("P", NX * NX), ca.SX.sym("tau", 2)
