@@ -134,7 +134,7 @@ def test_a_repeated_encoder_count_is_not_a_new_reading() -> None:
 
 
 def test_the_friction_sigma_points_reduce_to_the_ekf_when_mu_is_known() -> None:
-    """``tick_function(steps, mu_sigma=True)``: as mu's variance goes to 0 the sigma points
+    """``predict_tick(..., mu_sigma=1)``: as mu's variance goes to 0 the sigma points
     collapse onto the mean and the prediction is the linearised one."""
     from dataclasses import replace
 
