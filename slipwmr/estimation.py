@@ -515,8 +515,8 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     fn = ca.Function("estimator", [y, xe, up, pe],
                      [x[:8], ca.vertcat(x, P, count_next, qacc, *nis, q_used)],
                      ["y", "xe", "u_prev", "p_est"], ["xhat", "xe_next"])
-    pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(world.sensors, ts),
-                         tn.s_tau(world.actuators),
+    s_tau_v = tn.s_tau(world.actuators)
+    pv = np.concatenate([p_ekf(p_model, mu_n, world.sensors), tn.q(world.sensors, ts), s_tau_v,
                          [float(n_mocap), float(tn.mu_sigma_points)]])
     # the first tick predicts from t = -Ts: the prior is the start state one tick earlier
     # (pose and wheel angles moved back by the emitted process model's rates, torque 0)
@@ -525,7 +525,7 @@ def ekf_block(world: Any, p_model: Mapping[str, float], mu_n: float, n_mocap: in
     x0 = xs.copy()
     for i in (0, 1, 2, 8, 9):
         x0[i] -= ts * rate[i]
-    P0 = settled_prior(tn, world.sensors, xs, pv[:npe], ts, tn.s_tau(world.actuators))
+    P0 = settled_prior(tn, world.sensors, xs, pv[:npe], ts, s_tau_v)
     if tn.prior_sample:  # the prior mean is the truth plus one draw from the prior
         x0 += prior_draw(tn, world.sensors, P0)
     # the encoder register before the first tick, as the sensors block quantised it

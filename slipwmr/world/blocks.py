@@ -84,8 +84,7 @@ class WorldLoop:
         blocks: the blocks by role.
         tick: ``(x, xd, w, t, P) -> (x_next, xd_next, u)``: one servo tick.
         rows: ``(x, xd, w, t, P) -> row``: the recorded row at a tick.
-        nx, nxd, nw, nP: sizes (``nw`` = the sensors' ``nw_sensors`` noise columns, then the
-            actuators').
+        nx, nxd, nw, nP: sizes (``nw``: the sensors' noise columns, then the actuators').
         P: the packed parameter vector (all blocks' ``params``).
         xd0: initial discrete state.
         labels, units: per group ``x``, ``xd``, ``u``, ``sig``.
@@ -106,13 +105,12 @@ class WorldLoop:
     ts: float
     substeps: int
     continuous: bool = False
-    nw_sensors: int = -1
 
     @property
     def noise_split(self) -> tuple[int, int]:
-        """``(sensor columns, actuator columns)`` of the noise row."""
-        ns = self.nw if self.nw_sensors < 0 else self.nw_sensors
-        return ns, self.nw - ns
+        """``(sensor columns, actuator columns)`` of the noise row (from the blocks' labels)."""
+        na = len(self.blocks["actuators"].noise_labels)
+        return self.nw - na, na
 
     @property
     def sources(self) -> dict[str, str]:
@@ -240,7 +238,7 @@ def assemble(plant: Block, actuators: Block, controller: Block, estimator: Block
     xd0 = np.concatenate([sensors.state0, controller.state0, actuators.state0,
                           estimator.state0])
     return WorldLoop(name, blocks, tick, rows, nx, nxd, nw, P, xd0, labels, units, ts,
-                     substeps, continuous, nw_s)
+                     substeps, continuous)
 
 
 def names_in(fn: ca.Function) -> Sequence[str]:
